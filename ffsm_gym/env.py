@@ -1,0 +1,274 @@
+"""``FFSMTrack-v0``: joint-space tracking with a planar free-floating space manipulator."""
+
+from __future__ import annotations
+
+from typing import Any, Final, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ffsm_gym import dynamics
+from ffsm_gym.dynamics import ChainModel
+from ffsm_gym.params import (
+    ChainParams,
+    Disturbance,
+    UnknownDynamics,
+    as_vector,
+    check_nonnegative,
+    check_positive,
+)
+from ffsm_gym.scenarios import Scenario, get_scenario, reference
+from ffsm_gym.task import (
+    REWARD_TERMS,
+    DivergenceBounds,
+    RewardWeights,
+    StepResult,
+    obs_size,
+    observe,
+    task_step,
+)
+
+#: Marker for "the paper's default" in keyword arguments whose ``None`` means "off".
+PAPER: Final = "paper"
+RESET_OPTIONS: Final = ("q", "qdot")
+
+
+class FFSMTrackEnv(gym.Env):
+    r"""Track a joint-space reference with a free-floating space manipulator (base + 2 links, planar).
+
+    The plant is the reduced free-floating model of ``shared/MODEL.md`` section 1,
+    ``M(q) qddot + C(q, qdot) qdot + h(q, qdot) + d(t) = sat(tau)``, with the paper's Table 1 bodies,
+    unknown dynamics ``h`` (model mismatch and joint friction), an external disturbance ``d(t)`` from
+    10 s on, and torque saturation at +/-500 N m. One step is ``dt`` = 1 ms of simulated time; the torque
+    is held over the step (zero-order hold) and the plant is integrated by explicit Euler (the paper's
+    method) or RK4.
+
+    ## Action space
+    ``Box(-1, 1, (3,), float32)``: normalized torques; the applied torque is ``tau = 500 N m * clip(a)``.
+    Values outside ``[-1, 1]`` are clipped, which *is* the actuator saturation (it happens once, here).
+
+    | index | torque | unit |
+    |---|---|---|
+    | 0 | base attitude torque ``tau0`` (reaction wheels) | N m / 500 |
+    | 1 | joint 1 torque ``tau1`` | N m / 500 |
+    | 2 | joint 2 torque ``tau2`` | N m / 500 |
+
+    ## Observation space
+    ``Box(-inf, inf, (16,), float32)``: what a feedback controller needs from sensors and reference.
+
+    | index | field | meaning | unit |
+    |---|---|---|---|
+    | 0-2 | ``q`` | measured base attitude, joint 1, joint 2 angle (noisy if ``noise_std > 0``) | rad |
+    | 3-5 | ``qdot`` | measured rates (noisy if ``noise_std > 0``) | rad/s |
+    | 6-8 | ``qr`` | reference angles | rad |
+    | 9-11 | ``qr_dot`` | reference rates | rad/s |
+    | 12-14 | ``qr_ddot`` | reference accelerations | rad/s^2 |
+    | 15 | ``t`` | time since reset | s |
+
+    :func:`ffsm_gym.task.split_observation` splits it into named fields.
+
+    ## Reward
+    The sum of named terms, each also in ``info``: ``reward_tracking = -w_tracking * |q - qr|^2 * dt``
+    (true state, so the episode return is ``-w_tracking`` times the ISE summed over joints) and
+    ``reward_torque = -w_torque * |tau / 500|^2 * dt``; weights in :class:`~ffsm_gym.task.RewardWeights`.
+
+    ## Starting state
+    The scenario's initial state (time-varying: at rest at ``q = [pi/4, pi/6, pi/6]``; constant: at
+    rest at ``q = 0``), or ``options={"q": [...], "qdot": [...]}`` passed to ``reset``.
+
+    ## Episode end
+    ``terminated`` when the true state becomes non-finite or leaves
+    :class:`~ffsm_gym.task.DivergenceBounds`
+    (|qdot| <= 50 rad/s, |q| <= 100 rad by default), with ``info["diverged"] = True``.
+    ``truncated`` after ``duration`` (20 s); the registered id also has ``max_episode_steps = 20000``.
+
+    ## Info (every step)
+    ``q``, ``qdot`` (true, rad, rad/s), ``t`` (s), ``tau`` (applied, N m), ``tau_command`` (before
+    saturation, N m), ``disturbance`` (``d(t)`` at the start of the step, N m), ``saturated`` (bool per joint),
+    ``diverged``, and the reward terms.
+
+    ## Arguments
+    - ``scenario``: ``"time-varying"`` (default) or ``"constant"``, or a
+      :class:`~ffsm_gym.scenarios.Scenario`.
+    - ``disturbance``: ``"paper"`` (default, ``[15 cos 10t, 15 sin 10t, 15 sin 10t]`` N m for ``t >= 10`` s),
+      ``None`` (off) or a :class:`~ffsm_gym.params.Disturbance`.
+    - ``unknown_dynamics``: ``"paper"`` (default: +10 % masses and inertias, joint friction; a choice,
+      see MODEL.md section 2), ``None`` (ideal plant, true = nominal) or an
+      :class:`~ffsm_gym.params.UnknownDynamics`.
+    - ``noise_std``: std of the Gaussian noise on measured angles [rad] and rates [rad/s] (default 0).
+    - ``integrator``: ``"euler"`` (default) or ``"rk4"``.
+    - ``payload``: the Table 1 target grasped at the tip of link 2 (default ``False``); the nominal
+      model the controllers get never includes it.
+    - ``dt`` (s, default 0.001) and ``duration`` (s, default 20.0, a whole number of steps).
+    - ``torque_limit``: saturation level [N m], a float or one per joint (default 500).
+    - ``chain``: the nominal :class:`~ffsm_gym.params.ChainParams` (default: Table 1).
+    - ``reward_weights``: :class:`~ffsm_gym.task.RewardWeights`; ``divergence``:
+      :class:`~ffsm_gym.task.DivergenceBounds`.
+    - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
+
+    ## Version history
+    - v0: initial version.
+    """
+
+    metadata: Final = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
+
+    def __init__(
+        self,
+        scenario: str | Scenario = "time-varying",
+        disturbance: Disturbance | str | None = PAPER,
+        unknown_dynamics: UnknownDynamics | str | None = PAPER,
+        noise_std: float = 0.0,
+        integrator: str = "euler",
+        payload: bool = False,
+        dt: float = 0.001,
+        duration: float = 20.0,
+        torque_limit: float | tuple[float, ...] = 500.0,
+        chain: ChainParams | None = None,
+        reward_weights: RewardWeights | None = None,
+        divergence: DivergenceBounds | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        self.scenario = get_scenario(scenario)
+        self.chain = ChainParams() if chain is None else chain
+        if not isinstance(self.chain, ChainParams):
+            raise ValueError(f"chain must be a ChainParams, got {chain!r}")
+        n = self.chain.n_dof
+        if self.scenario.reference.n_dof != n:
+            raise ValueError(f"scenario {self.scenario.name!r} has {self.scenario.reference.n_dof} "
+                             f"coordinates but chain has {n}")
+        self.disturbance = _resolve("disturbance", disturbance, Disturbance)
+        self.unknown_dynamics = _resolve("unknown_dynamics", unknown_dynamics, UnknownDynamics)
+        self.noise_std = check_nonnegative("noise_std", noise_std)
+        if integrator not in dynamics.INTEGRATORS:
+            raise ValueError(f"integrator must be one of {dynamics.INTEGRATORS}, got {integrator!r}")
+        self.integrator = integrator
+        if not isinstance(payload, bool):
+            raise ValueError(f"payload must be a bool, got {payload!r}")
+        self.payload = payload
+        self.dt = check_positive("dt", dt)
+        self.duration = check_positive("duration", duration)
+        self.max_steps = round(self.duration / self.dt)
+        if self.max_steps < 1 or abs(self.max_steps * self.dt - self.duration) > 1e-9 * self.duration:
+            raise ValueError(f"duration must be a whole number of steps of dt={self.dt}, got {duration!r}")
+        self.torque_limit = np.array(as_vector("torque_limit", torque_limit, n))
+        if np.any(self.torque_limit <= 0):
+            raise ValueError(f"torque_limit must be positive, got {torque_limit!r}")
+        self.reward_weights = RewardWeights() if reward_weights is None else reward_weights
+        self.divergence = DivergenceBounds() if divergence is None else divergence
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                             f"got {render_mode!r}")
+        self.render_mode = render_mode
+
+        #: The model the controllers may use: Table 1 values, no payload, no friction.
+        self.nominal_model = ChainModel.from_params(self.chain)
+        true_chain = self.chain.with_payload() if payload else self.chain
+        self._true_model, self._plant = dynamics.make_plant(
+            true_chain, self.unknown_dynamics, self.disturbance)
+        self._ref = self.scenario.reference.as_array()
+        self._ref_batch = self._ref[None].copy()
+        self._method = dynamics.INTEGRATORS.index(integrator)
+        self._weights = self.reward_weights.as_array()
+        self._bounds = self.divergence.as_array()
+        self._no_noise = np.zeros((1, 2, n))
+
+        self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (obs_size(n),), np.float32)
+        self._n = n
+        self._q = np.array([self.scenario.q0])
+        self._qdot = np.array([self.scenario.qdot0])
+        self._k = 0
+        self._renderer: Any = None
+
+    # ------------------------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Simulated time since reset [s]."""
+        return self._k * self.dt
+
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset to the scenario's initial state, or to ``options["q"]``/``options["qdot"]``."""
+        super().reset(seed=seed)
+        options = {} if options is None else dict(options)
+        unknown = set(options) - set(RESET_OPTIONS)
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: {list(RESET_OPTIONS)}")
+        q0 = as_vector("options['q']", options.get("q", self.scenario.q0), self._n)
+        qdot0 = as_vector("options['qdot']", options.get("qdot", self.scenario.qdot0), self._n)
+        self._q = np.array([q0])
+        self._qdot = np.array([qdot0])
+        self._k = 0
+        obs = self._observe()
+        return obs, {"q": self._q[0], "qdot": self._qdot[0], "t": 0.0}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Apply the normalized torque ``action`` for one step of ``dt``."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (self._n,):
+            raise ValueError(f"action dimension mismatch: expected shape ({self._n},), got {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"action must be finite, got {a}")
+        r = StepResult(*task_step(
+            *self._plant, self._ref_batch, self.torque_limit, self._q, self._qdot, a[None],
+            np.array([self._k * self.dt]), self.dt, self._method, self._weights, self._bounds,
+            self._draw_noise()))
+        self._q, self._qdot = r.q, r.qdot
+        self._k += 1
+        info = {
+            "q": r.q[0], "qdot": r.qdot[0], "t": self._k * self.dt, "tau": r.tau[0],
+            "tau_command": r.tau_command[0], "disturbance": r.disturbance[0], "saturated": r.saturated[0],
+            "diverged": bool(r.diverged[0]),
+            REWARD_TERMS[0]: float(r.terms[0, 0]), REWARD_TERMS[1]: float(r.terms[0, 1]),
+        }
+        if self.render_mode == "human":
+            self.render()
+        return r.obs[0], float(r.terms[0].sum()), info["diverged"], self._k >= self.max_steps, info
+
+    def _draw_noise(self) -> np.ndarray:
+        """Measurement noise ``(1, 2, n)`` on angles and rates, from the env's seeded RNG."""
+        if self.noise_std == 0.0:
+            return self._no_noise
+        return self.np_random.normal(0.0, self.noise_std, self._no_noise.shape)
+
+    def _observe(self) -> np.ndarray:
+        """The observation of the current state (measured, with noise) and reference."""
+        t = np.array([self._k * self.dt])
+        return observe(self._ref_batch, self._q, self._qdot, t, self._draw_noise())[0]
+
+    def reference(self) -> np.ndarray:
+        """Reference rows ``qr``, ``qr_dot``, ``qr_ddot`` ``(3, n)`` at the current time."""
+        return reference(self._ref, self.time)
+
+    # ------------------------------------------------------------------------------------------
+    def render(self) -> np.ndarray | None:
+        """Draw the manipulator, the reference pose as a ghost, and the time."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'.")
+            return None
+        from ffsm_gym.rendering import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self._true_model, human=self.render_mode == "human")
+        return self._renderer.draw(self._q[0], self.reference()[0], self.time)
+
+    def close(self) -> None:
+        """Close the render window, if any."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None  # figures do not pickle
+        return state
+
+
+def _resolve(name: str, value: Any, cls: type) -> Any:
+    """Map ``"paper"`` to ``cls()``, keep ``None`` and instances of ``cls``; reject anything else."""
+    if isinstance(value, str) and value == PAPER:
+        return cls()
+    if value is None or isinstance(value, cls):
+        return value
+    raise ValueError(f"{name} must be 'paper', None or a {cls.__name__}, got {value!r}")

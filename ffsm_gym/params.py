@@ -1,0 +1,195 @@
+"""Physical parameters of the plant, as frozen, typed dataclasses with units.
+
+Values are those of the paper's Table 1 (``shared/MODEL.md`` section 1). Geometry that the paper does
+not state is marked **(choice)** and kept a parameter.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Final
+
+#: Table 1 nominal bodies, ``(mass [kg], inertia about own CoM [kg m^2], length [m])``.
+TABLE1_BASE: Final = (65.0, 32.0, 1.20)
+TABLE1_LINK1: Final = (7.0, 1.7067, 1.20)
+TABLE1_LINK2: Final = (5.0, 1.2800, 1.20)
+TABLE1_TARGET: Final = (8.0, 0.4083, 1.50)
+
+
+def check_positive(name: str, value: float) -> float:
+    """Return ``value`` as float, or raise ``ValueError`` naming ``name`` unless finite and > 0."""
+    value = check_finite(name, value)
+    if value <= 0.0:
+        raise ValueError(f"{name} must be positive, got {value!r}")
+    return value
+
+
+def check_nonnegative(name: str, value: float) -> float:
+    """Return ``value`` as float, or raise ``ValueError`` naming ``name`` unless finite and >= 0."""
+    value = check_finite(name, value)
+    if value < 0.0:
+        raise ValueError(f"{name} must be non-negative, got {value!r}")
+    return value
+
+
+def check_finite(name: str, value: float) -> float:
+    """Return ``value`` as float, or raise ``ValueError`` naming ``name`` unless a finite real."""
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+    if not math.isfinite(out):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return out
+
+
+def as_vector(name: str, value: float | Sequence[float], n: int | None = None) -> tuple[float, ...]:
+    """Return ``value`` as a tuple of finite floats; a scalar is broadcast to length ``n``.
+
+    Raises:
+        ValueError: naming ``name`` if an entry is not finite or the length is not ``n``.
+    """
+    if isinstance(value, numbers.Real):
+        if n is None:
+            raise ValueError(f"{name} must be a sequence, got the scalar {value!r}")
+        value = (value,) * n
+    try:
+        items = tuple(value)
+    except TypeError:
+        raise ValueError(f"{name} must be a number or a sequence of numbers, got {value!r}") from None
+    out = tuple(check_finite(f"{name}[{i}]", v) for i, v in enumerate(items))
+    if n is not None and len(out) != n:
+        raise ValueError(f"{name} must have {n} entries (one per coordinate), got {len(out)}: {value!r}")
+    return out
+
+
+@dataclass(frozen=True)
+class Body:
+    """One rigid body of the chain."""
+
+    mass: float  #: [kg]
+    inertia: float  #: [kg m^2], about the body's own centre of mass
+    length: float  #: [m]
+
+    def __post_init__(self) -> None:
+        for name in ("mass", "inertia", "length"):
+            object.__setattr__(self, name, check_positive(name, getattr(self, name)))
+
+    def scaled(self, mass_scale: float, inertia_scale: float) -> Body:
+        """Return a copy with mass and inertia multiplied by the given factors."""
+        return replace(self, mass=self.mass * mass_scale, inertia=self.inertia * inertia_scale)
+
+
+@dataclass(frozen=True)
+class ChainParams:
+    """A planar free-floating chain: a base spacecraft, revolute links, optionally a grasped payload.
+
+    Coordinates are ``q = [q0, q1, ..., qn]``: the base attitude, then each joint angle relative to the
+    previous body (rad). The defaults are the paper's Table 1 two-link manipulator without payload.
+    """
+
+    base: Body = Body(*TABLE1_BASE)
+    links: tuple[Body, ...] = (Body(*TABLE1_LINK1), Body(*TABLE1_LINK2))
+    #: [m] distance from the base CoM to joint 1, along the base x-axis (choice: half the base length).
+    joint1_offset: float = 0.6
+    #: [-] position of each link's CoM as a fraction of its length from its proximal joint (choice: 0.5).
+    com_fraction: float = 0.5
+    #: The grasped target, rigidly attached to the last link; ``None`` for no payload.
+    payload: Body | None = None
+    #: [m] distance of the payload CoM past the last link's tip, along that link (choice: 0.75).
+    payload_offset: float = 0.75
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.base, Body):
+            raise ValueError(f"base must be a Body, got {self.base!r}")
+        links = tuple(self.links)
+        if not links or not all(isinstance(b, Body) for b in links):
+            raise ValueError(f"links must be a non-empty sequence of Body, got {self.links!r}")
+        object.__setattr__(self, "links", links)
+        if self.payload is not None and not isinstance(self.payload, Body):
+            raise ValueError(f"payload must be a Body or None, got {self.payload!r}")
+        object.__setattr__(self, "joint1_offset", check_nonnegative("joint1_offset", self.joint1_offset))
+        frac = check_finite("com_fraction", self.com_fraction)
+        if not 0.0 <= frac <= 1.0:
+            raise ValueError(f"com_fraction must lie in [0, 1], got {frac!r}")
+        object.__setattr__(self, "com_fraction", frac)
+        object.__setattr__(self, "payload_offset", check_nonnegative("payload_offset", self.payload_offset))
+
+    @property
+    def n_dof(self) -> int:
+        """Number of generalized coordinates (base attitude plus joints)."""
+        return 1 + len(self.links)
+
+    def scaled(self, mass_scale: float, inertia_scale: float) -> ChainParams:
+        """Return a copy with every body's mass and inertia multiplied by the given factors."""
+        mass_scale = check_positive("mass_scale", mass_scale)
+        inertia_scale = check_positive("inertia_scale", inertia_scale)
+        payload = None if self.payload is None else self.payload.scaled(mass_scale, inertia_scale)
+        return replace(
+            self,
+            base=self.base.scaled(mass_scale, inertia_scale),
+            links=tuple(b.scaled(mass_scale, inertia_scale) for b in self.links),
+            payload=payload,
+        )
+
+    def with_payload(self, payload: Body | None = None) -> ChainParams:
+        """Return a copy grasping ``payload`` (default: the Table 1 target)."""
+        return replace(self, payload=Body(*TABLE1_TARGET) if payload is None else payload)
+
+
+@dataclass(frozen=True)
+class UnknownDynamics:
+    """What the plant has and the controllers' nominal model lacks: ``h(q, qdot)`` (MODEL.md section 2).
+
+    Default (choice, the paper gives no ``h``): plant masses and inertias 10 % above nominal, plus
+    friction on the joints, ``tau_f = viscous * qdot + coulomb * tanh(qdot / coulomb_velocity)``.
+    """
+
+    mass_scale: float = 1.10  #: [-] plant mass / nominal mass, every body
+    inertia_scale: float = 1.10  #: [-] plant inertia / nominal inertia, every body
+    viscous: tuple[float, ...] = (0.0, 2.0, 2.0)  #: [N m s/rad] per coordinate
+    coulomb: tuple[float, ...] = (0.0, 1.0, 1.0)  #: [N m] per coordinate
+    coulomb_velocity: float = 0.01  #: [rad/s] tanh smoothing scale of the Coulomb term
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mass_scale", check_positive("mass_scale", self.mass_scale))
+        object.__setattr__(self, "inertia_scale", check_positive("inertia_scale", self.inertia_scale))
+        for name in ("viscous", "coulomb"):
+            vec = as_vector(name, getattr(self, name))
+            for i, v in enumerate(vec):
+                check_nonnegative(f"{name}[{i}]", v)
+            object.__setattr__(self, name, vec)
+        object.__setattr__(
+            self, "coulomb_velocity", check_positive("coulomb_velocity", self.coulomb_velocity)
+        )
+
+
+#: The ideal plant: true model equal to the nominal one, no friction (3 coordinates).
+IDEAL_PLANT: Final = UnknownDynamics(1.0, 1.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """External disturbance ``d_j(t) = amplitude_j sin(frequency_j t + phase_j)`` for ``t >= onset_j``.
+
+    Zero before the onset. The default is the paper's ``[15 cos 10t, 15 sin 10t, 15 sin 10t]`` N m from
+    10 s on (the cosine is the phase ``pi/2``). Time ``t`` is absolute episode time, not time since onset.
+    Scalars are broadcast to every coordinate.
+    """
+
+    amplitude: tuple[float, ...] | float = (15.0, 15.0, 15.0)  #: [N m]
+    frequency: tuple[float, ...] | float = 10.0  #: [rad/s]
+    phase: tuple[float, ...] = (math.pi / 2, 0.0, 0.0)  #: [rad]
+    onset: tuple[float, ...] | float = 10.0  #: [s]
+    n_dof: int = field(default=3)  #: number of coordinates the profile acts on
+
+    def __post_init__(self) -> None:
+        if isinstance(self.n_dof, bool) or not isinstance(self.n_dof, int) or self.n_dof < 1:
+            raise ValueError(f"n_dof must be a positive integer, got {self.n_dof!r}")
+        for name in ("amplitude", "frequency", "phase", "onset"):
+            object.__setattr__(self, name, as_vector(name, getattr(self, name), self.n_dof))
+        for i, v in enumerate(self.onset):
+            check_nonnegative(f"onset[{i}]", v)
