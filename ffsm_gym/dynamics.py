@@ -205,12 +205,7 @@ def make_plant(
                     f"unknown_dynamics.{name} must have {n} entries, got {getattr(unknown, name)!r}"
                 )
         friction = np.array([unknown.viscous, unknown.coulomb, (unknown.coulomb_velocity,) * n])
-    dist = np.zeros((4, n))
-    if disturbance is not None:
-        if disturbance.n_dof != n:
-            raise ValueError(f"disturbance.n_dof must be {n}, got {disturbance.n_dof}")
-        dist = np.array([disturbance.amplitude, disturbance.frequency, disturbance.phase,
-                         disturbance.onset])
+    dist = np.zeros((4, n)) if disturbance is None else disturbance.as_array(n)
     model = ChainModel.from_params(true_params)
     plant = PlantArrays(
         model.coupling[None].copy(), model.inertia[None].copy(), friction[None], dist[None]

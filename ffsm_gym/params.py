@@ -9,8 +9,10 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Final
+
+import numpy as np
 
 #: Table 1 nominal bodies, ``(mass [kg], inertia about own CoM [kg m^2], length [m])``.
 TABLE1_BASE: Final = (65.0, 32.0, 1.20)
@@ -177,19 +179,33 @@ class Disturbance:
 
     Zero before the onset. The default is the paper's ``[15 cos 10t, 15 sin 10t, 15 sin 10t]`` N m from
     10 s on (the cosine is the phase ``pi/2``). Time ``t`` is absolute episode time, not time since onset.
-    Scalars are broadcast to every coordinate.
+    Each field is a scalar (the same for every coordinate) or one value per coordinate.
     """
 
-    amplitude: tuple[float, ...] | float = (15.0, 15.0, 15.0)  #: [N m]
-    frequency: tuple[float, ...] | float = 10.0  #: [rad/s]
-    phase: tuple[float, ...] = (math.pi / 2, 0.0, 0.0)  #: [rad]
-    onset: tuple[float, ...] | float = 10.0  #: [s]
-    n_dof: int = field(default=3)  #: number of coordinates the profile acts on
+    amplitude: float | tuple[float, ...] = 15.0  #: [N m]
+    frequency: float | tuple[float, ...] = 10.0  #: [rad/s]
+    phase: float | tuple[float, ...] = (math.pi / 2, 0.0, 0.0)  #: [rad]
+    onset: float | tuple[float, ...] = 10.0  #: [s]
 
     def __post_init__(self) -> None:
-        if isinstance(self.n_dof, bool) or not isinstance(self.n_dof, int) or self.n_dof < 1:
-            raise ValueError(f"n_dof must be a positive integer, got {self.n_dof!r}")
         for name in ("amplitude", "frequency", "phase", "onset"):
-            object.__setattr__(self, name, as_vector(name, getattr(self, name), self.n_dof))
-        for i, v in enumerate(self.onset):
-            check_nonnegative(f"onset[{i}]", v)
+            value = getattr(self, name)
+            if isinstance(value, numbers.Real):
+                checked: float | tuple[float, ...] = check_finite(name, value)
+            else:
+                checked = as_vector(name, value)
+            object.__setattr__(self, name, checked)
+        if isinstance(self.onset, tuple):
+            for i, v in enumerate(self.onset):
+                check_nonnegative(f"onset[{i}]", v)
+        else:
+            check_nonnegative("onset", self.onset)
+
+    def as_array(self, n: int) -> np.ndarray:
+        """Return rows amplitude, frequency, phase, onset ``(4, n)`` for ``n`` coordinates.
+
+        Raises:
+            ValueError: naming the field if a per-coordinate field does not have ``n`` entries.
+        """
+        return np.array([as_vector(f"disturbance.{name}", getattr(self, name), n)
+                         for name in ("amplitude", "frequency", "phase", "onset")])
