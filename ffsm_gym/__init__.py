@@ -14,5 +14,6 @@ if "FFSMTrack-v0" not in registry:
     register(
         id="FFSMTrack-v0",
         entry_point="ffsm_gym.env:FFSMTrackEnv",
+        vector_entry_point="ffsm_gym.vector:FFSMTrackVectorEnv",
         max_episode_steps=20_000,
     )

@@ -219,178 +219,213 @@ def stack_plants(plants: list[PlantArrays]) -> PlantArrays:
 
 
 # --------------------------------------------------------------------------------------------------
-# Compiled kernels (single system), then their batched drivers.
+# Compiled kernels. They index the batched arrays (plant ``i``) and rows of one scratch array instead
+# of slicing: in numba every array view costs two atomic reference-count updates, which at this
+# problem size would cost more than the physics.
+
+#: Rows of the scratch array ``w`` ``(SCRATCH_ROWS, n)`` of the kernels.
+#: ``step_one`` reads ``Q0``, ``V0`` (state) and ``TAU`` (torque), and leaves the new state in ``Q``, ``V``
+#: and the disturbance at the start of the step in ``D0``.
+_Q, _V, _COS, _SIN, _PHID, _BIAS, _RHS, _K1, _K2, _K3, _K4, _V2, _V3, _D = range(14)
+Q0, V0, TAU, D0 = 14, 15, 16, 17
+STATE_Q, STATE_V = _Q, _V
+SCRATCH_ROWS: Final = 18
 
 
 @jit
-def _mass_and_bias(a, inertia, q, qdot, m_out, b_out):  # pragma: no cover - compiled
-    """Fill ``m_out = M(q)`` and ``b_out = C(q, qdot) qdot`` for one system."""
-    n = q.shape[0]
-    cos_phi = np.empty(n)
-    sin_phi = np.empty(n)
-    phid = np.empty(n)
+def _mass_and_bias(a, inertia, i, w, m):
+    """``m = M(q)`` and ``w[_BIAS] = C(q, qdot) qdot`` of plant ``i`` at ``q = w[_Q]``, ``qdot = w[_V]``."""
+    n = w.shape[1]
     phi = 0.0
     rate = 0.0
     for k in range(n):
-        phi += q[k]
-        rate += qdot[k]
-        cos_phi[k] = np.cos(phi)
-        sin_phi[k] = np.sin(phi)
-        phid[k] = rate
-    # H in phi coordinates, then M = S^T H S via suffix sums over rows and columns.
-    c = np.zeros(n)
+        phi += w[_Q, k]
+        rate += w[_V, k]
+        w[_COS, k] = np.cos(phi)
+        w[_SIN, k] = np.sin(phi)
+        w[_PHID, k] = rate
+    # H in phi coordinates, then M = S^T H S and C qdot = S^T c via suffix sums.
     for k in range(n):
+        ck = 0.0
         for p in range(n):
-            cos_kp = cos_phi[k] * cos_phi[p] + sin_phi[k] * sin_phi[p]
-            sin_kp = sin_phi[k] * cos_phi[p] - cos_phi[k] * sin_phi[p]
-            m_out[k, p] = a[k, p] * cos_kp
-            c[k] += a[k, p] * sin_kp * phid[p] * phid[p]
-        m_out[k, k] += inertia[k]
+            cos_kp = w[_COS, k] * w[_COS, p] + w[_SIN, k] * w[_SIN, p]
+            sin_kp = w[_SIN, k] * w[_COS, p] - w[_COS, k] * w[_SIN, p]
+            m[k, p] = a[i, k, p] * cos_kp
+            ck += a[i, k, p] * sin_kp * w[_PHID, p] * w[_PHID, p]
+        m[k, k] += inertia[i, k]
+        w[_BIAS, k] = ck
     for k in range(n - 2, -1, -1):
         for p in range(n):
-            m_out[k, p] += m_out[k + 1, p]
-        c[k] += c[k + 1]
+            m[k, p] += m[k + 1, p]
+        w[_BIAS, k] += w[_BIAS, k + 1]
     for p in range(n - 2, -1, -1):
         for k in range(n):
-            m_out[k, p] += m_out[k, p + 1]
-    for k in range(n):
-        b_out[k] = c[k]
+            m[k, p] += m[k, p + 1]
 
 
 @jit
-def _solve_spd(m, rhs, out):  # pragma: no cover - compiled
-    """Solve ``m x = rhs`` for symmetric positive definite ``m`` by Cholesky; ``m`` is overwritten."""
-    n = rhs.shape[0]
+def _solve_spd(m, w, out):
+    """Solve ``m x = w[_RHS]`` into ``w[out]`` for symmetric positive definite ``m`` (Cholesky, in place)."""
+    n = m.shape[0]
     for j in range(n):
         s = m[j, j]
         for k in range(j):
             s -= m[j, k] * m[j, k]
         m[j, j] = np.sqrt(s)
-        for i in range(j + 1, n):
-            s = m[i, j]
+        for r in range(j + 1, n):
+            s = m[r, j]
             for k in range(j):
-                s -= m[i, k] * m[j, k]
-            m[i, j] = s / m[j, j]
-    for i in range(n):
-        s = rhs[i]
-        for k in range(i):
-            s -= m[i, k] * out[k]
-        out[i] = s / m[i, i]
-    for i in range(n - 1, -1, -1):
-        s = out[i]
-        for k in range(i + 1, n):
-            s -= m[k, i] * out[k]
-        out[i] = s / m[i, i]
+                s -= m[r, k] * m[j, k]
+            m[r, j] = s / m[j, j]
+    for r in range(n):
+        s = w[_RHS, r]
+        for k in range(r):
+            s -= m[r, k] * w[out, k]
+        w[out, r] = s / m[r, r]
+    for r in range(n - 1, -1, -1):
+        s = w[out, r]
+        for k in range(r + 1, n):
+            s -= m[k, r] * w[out, k]
+        w[out, r] = s / m[r, r]
 
 
 @jit
-def disturbance_into(dist, t, out):  # pragma: no cover - compiled
-    """``out_j = A_j sin(w_j t + phase_j)`` if ``t >= onset_j`` else 0, for one plant."""
-    for j in range(out.shape[0]):
-        out[j] = dist[0, j] * np.sin(dist[1, j] * t + dist[2, j]) if t >= dist[3, j] else 0.0
+def _disturbance(dist, i, t, j):
+    """``d_j(t) = A_j sin(w_j t + phase_j)`` if ``t >= onset_j`` else 0, for plant ``i``."""
+    if t >= dist[i, 3, j]:
+        return dist[i, 0, j] * np.sin(dist[i, 1, j] * t + dist[i, 2, j])
+    return 0.0
 
 
 @jit
-def _accel(a, inertia, friction, dist, q, qdot, tau, t, m, b, f, out):  # pragma: no cover
-    """Plant acceleration: ``M qddot = tau - C qdot - tau_friction(qdot) - d(t)``."""
-    _mass_and_bias(a, inertia, q, qdot, m, b)
-    disturbance_into(dist, t, f)
-    for j in range(q.shape[0]):
-        fric = friction[0, j] * qdot[j] + friction[1, j] * np.tanh(qdot[j] / friction[2, j])
-        f[j] = tau[j] - b[j] - fric - f[j]
-    _solve_spd(m, f, out)
+def _accel(a, inertia, friction, dist, i, t, w, m, out):
+    """``w[out] = qddot``: ``M qddot = tau - C qdot - tau_friction(qdot) - d(t)`` at ``w[_Q], w[_V]``.
+
+    The torque is ``w[TAU]``; ``d(t)`` is left in ``w[_D]``.
+    """
+    _mass_and_bias(a, inertia, i, w, m)
+    for j in range(w.shape[1]):
+        v = w[_V, j]
+        fric = friction[i, 0, j] * v
+        if friction[i, 1, j] != 0.0:
+            fric += friction[i, 1, j] * np.tanh(v / friction[i, 2, j])
+        w[_D, j] = _disturbance(dist, i, t, j)
+        w[_RHS, j] = w[TAU, j] - w[_BIAS, j] - fric - w[_D, j]
+    _solve_spd(m, w, out)
 
 
 @jit
-def step_kernel(a, inertia, friction, dist, q, qdot, tau, t, dt, method):  # pragma: no cover
-    """Advance every plant of the batch by one step with torque held (zero-order hold)."""
+def step_one(a, inertia, friction, dist, i, t, dt, method, w, m):
+    """Advance plant ``i`` by ``dt`` [s] from time ``t`` [s] with the torque held (zero-order hold).
+
+    Reads the state from ``w[Q0]``, ``w[V0]`` and the applied torque from ``w[TAU]``; leaves the new
+    state in ``w[_Q]``, ``w[_V]`` and ``d(t)`` at the start of the step in ``w[D0]``. ``w`` is a
+    ``(SCRATCH_ROWS, n)`` and ``m`` an ``(n, n)`` work array.
+    """
+    n = w.shape[1]
+    for j in range(n):
+        w[_Q, j] = w[Q0, j]
+        w[_V, j] = w[V0, j]
+    _accel(a, inertia, friction, dist, i, t, w, m, _K1)
+    for j in range(n):
+        w[D0, j] = w[_D, j]
+    if method == 0:  # explicit (forward) Euler, as in the paper
+        for j in range(n):
+            w[_Q, j] = w[Q0, j] + dt * w[V0, j]
+            w[_V, j] = w[V0, j] + dt * w[_K1, j]
+        return
+    # classical RK4 on (q, qdot); stage states go through w[_Q], w[_V]
+    for j in range(n):
+        w[_Q, j] = w[Q0, j] + 0.5 * dt * w[V0, j]
+        w[_V, j] = w[_V2, j] = w[V0, j] + 0.5 * dt * w[_K1, j]
+    _accel(a, inertia, friction, dist, i, t + 0.5 * dt, w, m, _K2)
+    for j in range(n):
+        w[_Q, j] = w[Q0, j] + 0.5 * dt * w[_V2, j]
+        w[_V, j] = w[_V3, j] = w[V0, j] + 0.5 * dt * w[_K2, j]
+    _accel(a, inertia, friction, dist, i, t + 0.5 * dt, w, m, _K3)
+    for j in range(n):
+        w[_Q, j] = w[Q0, j] + dt * w[_V3, j]
+        w[_V, j] = w[V0, j] + dt * w[_K3, j]
+    _accel(a, inertia, friction, dist, i, t + dt, w, m, _K4)
+    for j in range(n):
+        v4 = w[_V, j]
+        w[_Q, j] = w[Q0, j] + dt / 6.0 * (w[V0, j] + 2.0 * w[_V2, j] + 2.0 * w[_V3, j] + v4)
+        w[_V, j] = w[V0, j] + dt / 6.0 * (w[_K1, j] + 2.0 * w[_K2, j] + 2.0 * w[_K3, j] + w[_K4, j])
+
+
+@jit
+def step_kernel(a, inertia, friction, dist, q, qdot, tau, t, dt, method, q_new, qd_new):
+    """Advance every plant by one step (:func:`step_one`) into ``q_new``, ``qd_new`` (may be the inputs)."""
     nb, n = q.shape
-    q_new = np.empty((nb, n))
-    qd_new = np.empty((nb, n))
     m = np.empty((n, n))
-    b = np.empty(n)
-    f = np.empty(n)
-    k1 = np.empty(n)
+    w = np.empty((SCRATCH_ROWS, n))
     for i in range(nb):
-        _accel(a[i], inertia[i], friction[i], dist[i], q[i], qdot[i], tau[i], t[i], m, b, f, k1)
-        if method == 0:  # explicit (forward) Euler, as in the paper
-            for j in range(n):
-                q_new[i, j] = q[i, j] + dt * qdot[i, j]
-                qd_new[i, j] = qdot[i, j] + dt * k1[j]
-        else:  # classical RK4 on (q, qdot)
-            k2 = np.empty(n)
-            k3 = np.empty(n)
-            k4 = np.empty(n)
-            qs = np.empty(n)
-            vs = np.empty(n)
-            v2 = np.empty(n)
-            v3 = np.empty(n)
-            for j in range(n):
-                qs[j] = q[i, j] + 0.5 * dt * qdot[i, j]
-                vs[j] = qdot[i, j] + 0.5 * dt * k1[j]
-                v2[j] = vs[j]
-            _accel(a[i], inertia[i], friction[i], dist[i], qs, vs, tau[i], t[i] + 0.5 * dt, m, b, f, k2)
-            for j in range(n):
-                qs[j] = q[i, j] + 0.5 * dt * v2[j]
-                vs[j] = qdot[i, j] + 0.5 * dt * k2[j]
-                v3[j] = vs[j]
-            _accel(a[i], inertia[i], friction[i], dist[i], qs, vs, tau[i], t[i] + 0.5 * dt, m, b, f, k3)
-            for j in range(n):
-                qs[j] = q[i, j] + dt * v3[j]
-                vs[j] = qdot[i, j] + dt * k3[j]
-            _accel(a[i], inertia[i], friction[i], dist[i], qs, vs, tau[i], t[i] + dt, m, b, f, k4)
-            for j in range(n):
-                q_new[i, j] = q[i, j] + dt / 6.0 * (qdot[i, j] + 2.0 * v2[j] + 2.0 * v3[j] + vs[j])
-                qd_new[i, j] = qdot[i, j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-    return q_new, qd_new
+        for j in range(n):
+            w[Q0, j] = q[i, j]
+            w[V0, j] = qdot[i, j]
+            w[TAU, j] = tau[i, j]
+        step_one(a, inertia, friction, dist, i, t[i], dt, method, w, m)
+        for j in range(n):
+            q_new[i, j] = w[_Q, j]
+            qd_new[i, j] = w[_V, j]
 
 
 @jit
-def mass_matrix(coupling, inertia, q):  # pragma: no cover - compiled
+def mass_matrix(coupling, inertia, q):
     """Return ``M(q)`` [kg m^2], ``(B, n, n)``; shapes: coupling ``(B, n, n)``, inertia and q ``(B, n)``."""
     nb, n = q.shape
     out = np.empty((nb, n, n))
-    b = np.empty(n)
+    m = np.empty((n, n))
+    w = np.zeros((SCRATCH_ROWS, n))
     for i in range(nb):
-        _mass_and_bias(coupling[i], inertia[i], q[i], q[i], out[i], b)
+        w[_Q] = q[i]
+        _mass_and_bias(coupling, inertia, i, w, m)
+        out[i] = m
     return out
 
 
 @jit
-def bias_force(coupling, q, qdot):  # pragma: no cover - compiled
+def bias_force(coupling, q, qdot):
     """Return ``C(q, qdot) qdot`` [N m], ``(B, n)`` (inertias do not enter it)."""
     nb, n = q.shape
     out = np.empty((nb, n))
     m = np.empty((n, n))
-    zero = np.zeros(n)
+    w = np.empty((SCRATCH_ROWS, n))
+    zero = np.zeros((nb, n))
     for i in range(nb):
-        _mass_and_bias(coupling[i], zero, q[i], qdot[i], m, out[i])
+        w[_Q] = q[i]
+        w[_V] = qdot[i]
+        _mass_and_bias(coupling, zero, i, w, m)
+        out[i] = w[_BIAS]
     return out
 
 
 @jit
-def accelerations(coupling, inertia, q, qdot, tau):  # pragma: no cover - compiled
+def accelerations(coupling, inertia, q, qdot, tau):
     """Return ``M^-1 (tau - C qdot)`` [rad/s^2], ``(B, n)``: rigid-body forward dynamics."""
     nb, n = q.shape
     out = np.empty((nb, n))
     m = np.empty((n, n))
-    b = np.empty(n)
-    f = np.empty(n)
+    w = np.empty((SCRATCH_ROWS, n))
     for i in range(nb):
-        _mass_and_bias(coupling[i], inertia[i], q[i], qdot[i], m, b)
+        w[_Q] = q[i]
+        w[_V] = qdot[i]
+        _mass_and_bias(coupling, inertia, i, w, m)
         for j in range(n):
-            f[j] = tau[i, j] - b[j]
-        _solve_spd(m, f, out[i])
+            w[_RHS, j] = tau[i, j] - w[_BIAS, j]
+        _solve_spd(m, w, _K1)
+        out[i] = w[_K1]
     return out
 
 
 @jit
-def disturbance_torque(dist, t):  # pragma: no cover - compiled
+def disturbance_torque(dist, t):
     """Return the disturbance ``d(t)`` [N m], ``(B, n)``, for ``dist (B, 4, n)`` and ``t (B,)`` [s]."""
     nb, _, n = dist.shape
     out = np.empty((nb, n))
     for i in range(nb):
-        disturbance_into(dist[i], t[i], out[i])
+        for j in range(n):
+            out[i, j] = _disturbance(dist, i, t[i], j)
     return out
 
 
@@ -402,6 +437,7 @@ def step(
     t: np.ndarray,
     dt: float,
     integrator: str = "euler",
+    out: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Advance ``B`` plants by ``dt`` [s] with the applied torque ``tau`` [N m] held over the step.
 
@@ -413,8 +449,13 @@ def step(
         t: each plant's time at the start of the step [s], ``(B,)``.
         dt: step [s].
         integrator: ``"euler"`` (explicit forward Euler, the paper's) or ``"rk4"``.
+        out: ``(q_new, qdot_new)`` float64 C-contiguous arrays to write into; they may be ``(q, qdot)``
+            to update in place. Fresh arrays by default.
 
     Returns:
-        New ``(q, qdot)``, fresh arrays of shape ``(B, n)``.
+        The new ``(q, qdot)``, shape ``(B, n)``.
     """
-    return step_kernel(*plant, q, qdot, tau, t, dt, INTEGRATORS.index(integrator))
+    if out is None:
+        out = (np.empty_like(q), np.empty_like(qdot))
+    step_kernel(*plant, q, qdot, tau, t, dt, INTEGRATORS.index(integrator), *out)
+    return out

@@ -18,14 +18,19 @@ from ffsm_gym.params import (
     check_nonnegative,
     check_positive,
 )
+from ffsm_gym.randomization import Randomization
 from ffsm_gym.scenarios import Scenario, get_scenario, reference
 from ffsm_gym.task import (
+    RECORD_FIELDS,
     REWARD_TERMS,
     DivergenceBounds,
     RewardWeights,
-    StepResult,
     obs_size,
     observe,
+    record_size,
+    record_slices,
+    reference_table,
+    task_constants,
     task_step,
 )
 
@@ -85,7 +90,8 @@ class FFSMTrackEnv(gym.Env):
 
     ## Info (every step)
     ``q``, ``qdot`` (true, rad, rad/s), ``t`` (s), ``tau`` (applied, N m), ``tau_command`` (before
-    saturation, N m), ``disturbance`` (``d(t)`` at the start of the step, N m), ``saturated`` (bool per joint),
+    saturation, N m), ``disturbance`` (``d(t)`` at the start of the step, N m), ``saturated`` (bool per
+    joint),
     ``diverged``, and the reward terms.
 
     ## Arguments
@@ -105,6 +111,9 @@ class FFSMTrackEnv(gym.Env):
     - ``chain``: the nominal :class:`~ffsm_gym.params.ChainParams` (default: Table 1).
     - ``reward_weights``: :class:`~ffsm_gym.task.RewardWeights`; ``divergence``:
       :class:`~ffsm_gym.task.DivergenceBounds`.
+    - ``randomization``: a :class:`~ffsm_gym.randomization.Randomization` to draw the unknown
+      dynamics and the disturbance anew at every reset (replacing ``unknown_dynamics`` and
+      ``disturbance``); ``None`` (default) keeps them fixed.
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
 
     ## Version history
@@ -127,6 +136,7 @@ class FFSMTrackEnv(gym.Env):
         chain: ChainParams | None = None,
         reward_weights: RewardWeights | None = None,
         divergence: DivergenceBounds | None = None,
+        randomization: Randomization | None = None,
         render_mode: str | None = None,
     ) -> None:
         self.scenario = get_scenario(scenario)
@@ -156,6 +166,9 @@ class FFSMTrackEnv(gym.Env):
             raise ValueError(f"torque_limit must be positive, got {torque_limit!r}")
         self.reward_weights = RewardWeights() if reward_weights is None else reward_weights
         self.divergence = DivergenceBounds() if divergence is None else divergence
+        if randomization is not None and not isinstance(randomization, Randomization):
+            raise ValueError(f"randomization must be None or a Randomization, got {randomization!r}")
+        self.randomization = randomization
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
@@ -163,15 +176,21 @@ class FFSMTrackEnv(gym.Env):
 
         #: The model the controllers may use: Table 1 values, no payload, no friction.
         self.nominal_model = ChainModel.from_params(self.chain)
-        true_chain = self.chain.with_payload() if payload else self.chain
+        self._true_chain = self.chain.with_payload() if payload else self.chain
         self._true_model, self._plant = dynamics.make_plant(
-            true_chain, self.unknown_dynamics, self.disturbance)
+            self._true_chain, self.unknown_dynamics, self.disturbance)
+        #: This episode's unknown dynamics and disturbance (drawn at reset under ``randomization``).
+        self.episode_conditions = (self.unknown_dynamics, self.disturbance)
         self._ref = self.scenario.reference.as_array()
-        self._ref_batch = self._ref[None].copy()
+        self._table = reference_table(self._ref, self.max_steps, self.dt)
         self._method = dynamics.INTEGRATORS.index(integrator)
-        self._weights = self.reward_weights.as_array()
-        self._bounds = self.divergence.as_array()
+        self._constants = task_constants(self.torque_limit, self.reward_weights, self.divergence)
         self._no_noise = np.zeros((1, 2, n))
+        self._kbuf = np.zeros(1, np.int64)
+        cols = record_slices(n)
+        self._q_cols, self._qdot_cols = cols["q"], cols["qdot"]
+        self._vector_fields = [(name, cols[name]) for name in RECORD_FIELDS[:5]]
+        self._scalar_cols = slice(cols[RECORD_FIELDS[5]].start, cols[RECORD_FIELDS[-1]].stop)
 
         self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, (obs_size(n),), np.float32)
@@ -200,6 +219,8 @@ class FFSMTrackEnv(gym.Env):
         self._q = np.array([q0])
         self._qdot = np.array([qdot0])
         self._k = 0
+        if self.randomization is not None:
+            self._plant = self.sample_plant(self.np_random)
         obs = self._observe()
         return obs, {"q": self._q[0], "qdot": self._qdot[0], "t": 0.0}
 
@@ -208,23 +229,32 @@ class FFSMTrackEnv(gym.Env):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (self._n,):
             raise ValueError(f"action dimension mismatch: expected shape ({self._n},), got {a.shape}")
-        if not np.isfinite(a).all():
+        record = np.empty((1, record_size(self._n)))
+        obs = np.empty((1, self.observation_space.shape[0]), np.float32)
+        saturated = np.empty((1, self._n), np.bool_)
+        self._kbuf[0] = self._k
+        if not task_step(*self._plant, self._ref, self._table, self._constants, self._q, self._qdot,
+                         a.reshape(1, -1), self._kbuf, self.dt, self._method, self._draw_noise(), record, obs,
+                         saturated):
             raise ValueError(f"action must be finite, got {a}")
-        r = StepResult(*task_step(
-            *self._plant, self._ref_batch, self.torque_limit, self._q, self._qdot, a[None],
-            np.array([self._k * self.dt]), self.dt, self._method, self._weights, self._bounds,
-            self._draw_noise()))
-        self._q, self._qdot = r.q, r.qdot
+        self._q, self._qdot = record[:, self._q_cols], record[:, self._qdot_cols]
         self._k += 1
-        info = {
-            "q": r.q[0], "qdot": r.qdot[0], "t": self._k * self.dt, "tau": r.tau[0],
-            "tau_command": r.tau_command[0], "disturbance": r.disturbance[0], "saturated": r.saturated[0],
-            "diverged": bool(r.diverged[0]),
-            REWARD_TERMS[0]: float(r.terms[0, 0]), REWARD_TERMS[1]: float(r.terms[0, 1]),
-        }
+        row = record[0]
+        info = {name: row[cols] for name, cols in self._vector_fields}
+        tracking, torque, flag = row[self._scalar_cols].tolist()
+        bad = flag > 0.0
+        info.update({"t": self._k * self.dt, "saturated": saturated[0], "diverged": bad,
+                     REWARD_TERMS[0]: tracking, REWARD_TERMS[1]: torque})
         if self.render_mode == "human":
             self.render()
-        return r.obs[0], float(r.terms[0].sum()), info["diverged"], self._k >= self.max_steps, info
+        return obs[0], tracking + torque, bad, self._k >= self.max_steps, info
+
+    def sample_plant(self, rng: np.random.Generator) -> dynamics.PlantArrays:
+        """Draw an episode's plant under ``randomization`` from ``rng`` and record its conditions."""
+        assert self.randomization is not None
+        unknown, disturbance = self.randomization.sample(rng, self._n)
+        self.episode_conditions = (unknown, disturbance)
+        return dynamics.make_plant(self._true_chain, unknown, disturbance)[1]
 
     def _draw_noise(self) -> np.ndarray:
         """Measurement noise ``(1, 2, n)`` on angles and rates, from the env's seeded RNG."""
@@ -234,8 +264,9 @@ class FFSMTrackEnv(gym.Env):
 
     def _observe(self) -> np.ndarray:
         """The observation of the current state (measured, with noise) and reference."""
-        t = np.array([self._k * self.dt])
-        return observe(self._ref_batch, self._q, self._qdot, t, self._draw_noise())[0]
+        self._kbuf[0] = self._k
+        noise = self._draw_noise()
+        return observe(self._ref, self._table, self._kbuf, self.dt, self._q, self._qdot, noise)[0]
 
     def reference(self) -> np.ndarray:
         """Reference rows ``qr``, ``qr_dot``, ``qr_ddot`` ``(3, n)`` at the current time."""

@@ -28,7 +28,7 @@ import numpy as np
 
 from ffsm_gym.params import ChainParams
 
-if TYPE_CHECKING:  # pragma: no cover
+if TYPE_CHECKING:
     import mujoco
 
 #: Our integrator names and MuJoCo's (MuJoCo's ``Euler`` is semi-implicit: velocity first).

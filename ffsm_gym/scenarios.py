@@ -41,7 +41,7 @@ class SinusoidalReference:
 
 
 @jit
-def reference_into(ref, t, out):  # pragma: no cover - compiled
+def reference_into(ref, t, out):
     """Write rows ``qr``, ``qr_dot``, ``qr_ddot`` ``(3, n)`` of the reference ``ref (4, n)`` at time ``t``."""
     for j in range(ref.shape[1]):
         arg = ref[2, j] * t + ref[3, j]
@@ -52,7 +52,7 @@ def reference_into(ref, t, out):  # pragma: no cover - compiled
 
 
 @jit
-def _reference_batch(ref, t):  # pragma: no cover - compiled
+def _reference_batch(ref, t):
     out = np.empty((t.shape[0], 3, ref.shape[1]))
     for i in range(t.shape[0]):
         reference_into(ref, t[i], out[i])

@@ -9,9 +9,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Final, NamedTuple
 
+import numba
 import numpy as np
 
-from ffsm_gym.dynamics import disturbance_into, jit, step_kernel
+from ffsm_gym.dynamics import D0, Q0, SCRATCH_ROWS, STATE_Q, STATE_V, TAU, V0, jit, step_one
 from ffsm_gym.params import check_nonnegative, check_positive
 from ffsm_gym.scenarios import reference_into
 
@@ -95,54 +96,149 @@ class DivergenceBounds:
 
 
 
-class StepResult(NamedTuple):
-    """Outputs of :func:`task_step` for ``B`` environments."""
-
-    q: np.ndarray  #: true angles after the step [rad], ``(B, n)``
-    qdot: np.ndarray  #: true rates after the step [rad/s], ``(B, n)``
-    obs: np.ndarray  #: observations after the step, float32 ``(B, 5 n + 1)``
-    tau: np.ndarray  #: applied (saturated) torque [N m], ``(B, n)``
-    tau_command: np.ndarray  #: commanded torque before saturation [N m], ``(B, n)``
-    disturbance: np.ndarray  #: disturbance torque over the step [N m], ``(B, n)``
-    saturated: np.ndarray  #: whether each torque was clipped, bool ``(B, n)``
-    terms: np.ndarray  #: reward terms in :data:`REWARD_TERMS` order, ``(B, 2)``
-    diverged: np.ndarray  #: state non-finite or out of bounds after the step, bool ``(B,)``
+#: Fields of a step record (:func:`task_step`'s float64 output), each ``n`` wide but the last three.
+RECORD_FIELDS: Final = ("q", "qdot", "tau", "tau_command", "disturbance", *REWARD_TERMS, "diverged")
 
 
-@jit
-def _observe_into(ref, q, qdot, t, noise, out):  # pragma: no cover - compiled
-    """Write one observation ``[q + noise, qdot + noise, qr, qr_dot, qr_ddot, t]`` into ``out``."""
-    n = q.shape[0]
-    for j in range(n):
-        out[j] = q[j] + noise[0, j]
-        out[n + j] = qdot[j] + noise[1, j]
-    reference_into(ref, t, out[2 * n:5 * n].reshape(3, n))
-    out[5 * n] = t
+def record_size(n: int) -> int:
+    """Width of a step record for ``n`` coordinates: ``5 n + 3``."""
+    return 5 * n + 3
 
 
-@jit
-def observe(ref, q, qdot, t, noise):  # pragma: no cover - compiled
-    """Return float32 observations ``(B, 5 n + 1)``.
+def record_slices(n: int) -> dict[str, slice]:
+    """Map each :data:`RECORD_FIELDS` name to its columns in a step record.
 
-    Args:
-        ref: sinusoidal reference rows (see :func:`ffsm_gym.scenarios.reference`), ``(B, 4, n)``.
-        q: true angles [rad], ``(B, n)``.
-        qdot: true rates [rad/s], ``(B, n)``.
-        t: time [s], ``(B,)``.
-        noise: measurement noise added to ``q`` and ``qdot``, ``(B, 2, n)``.
+    ``q``, ``qdot``: true state after the step [rad, rad/s]; ``tau``: applied (saturated) torque [N m];
+    ``tau_command``: torque before saturation [N m]; ``disturbance``: ``d(t)`` at the start of the step
+    [N m]; the reward terms; ``diverged``: 1.0 if the state is non-finite or out of bounds, else 0.0.
     """
-    nb, n = q.shape
-    out = np.empty((nb, 5 * n + 1), dtype=np.float32)
-    row = np.empty(5 * n + 1)
-    for i in range(nb):
-        _observe_into(ref[i], q[i], qdot[i], t[i], noise[i], row)
-        out[i] = row
+    out = {name: slice(i * n, (i + 1) * n) for i, name in enumerate(RECORD_FIELDS[:5])}
+    out.update({name: slice(5 * n + i, 5 * n + i + 1) for i, name in enumerate(RECORD_FIELDS[5:])})
+    return out
+
+
+def task_constants(tau_max: np.ndarray, weights: RewardWeights, bounds: DivergenceBounds) -> np.ndarray:
+    """Pack the saturation levels [N m], reward weights and divergence bounds for :func:`task_step`."""
+    return np.concatenate([tau_max, weights.as_array(), bounds.as_array()])
+
+
+def reference_table(ref: np.ndarray, n_steps: int, dt: float) -> np.ndarray:
+    """Tabulate the reference ``ref (4, n)`` at ``t = k dt``, ``k = 0..n_steps``: ``(n_steps + 1, 3, n)``.
+
+    The kernels read the table instead of evaluating sines every step; it is computed by the same
+    :func:`~ffsm_gym.scenarios.reference_into`, and past its end they evaluate the formula.
+    """
+    return _reference_rows(ref, np.arange(n_steps + 1) * dt)
+
+
+@jit
+def _reference_rows(ref, t):
+    out = np.empty((t.shape[0], 3, ref.shape[1]))
+    for i in range(t.shape[0]):
+        reference_into(ref, t[i], out[i])
     return out
 
 
 @jit
-def task_step(plant_coupling, plant_inertia, plant_friction, plant_disturbance, ref, tau_max,
-              q, qdot, action, t, dt, method, weights, bounds, noise):  # pragma: no cover - compiled
+def _observe_into(ref, table, k, dt, q, q_col, qdot, v_col, noise, i, out):
+    """Write observation ``i`` ``[q + noise, qdot + noise, qr, qr_dot, qr_ddot, t]`` into ``out[i]``.
+
+    The state is read from ``q[i, q_col:q_col + n]`` and ``qdot[i, v_col:v_col + n]``.
+    """
+    n = noise.shape[2]
+    for j in range(n):
+        out[i, j] = q[i, q_col + j] + noise[i, 0, j]
+        out[i, n + j] = qdot[i, v_col + j] + noise[i, 1, j]
+    if k < table.shape[0]:
+        for r in range(3):
+            for j in range(n):
+                out[i, (2 + r) * n + j] = table[k, r, j]
+    else:
+        rows = np.empty((3, n))
+        reference_into(ref, k * dt, rows)
+        for r in range(3):
+            for j in range(n):
+                out[i, (2 + r) * n + j] = rows[r, j]
+    out[i, 5 * n] = k * dt
+
+
+@jit
+def observe(ref, table, k, dt, q, qdot, noise):
+    """Return float32 observations ``(B, 5 n + 1)``.
+
+    Args:
+        ref: sinusoidal reference rows ``(4, n)`` (:meth:`ffsm_gym.scenarios.SinusoidalReference.as_array`).
+        table: :func:`reference_table` of ``ref``.
+        k: step index of each environment, int ``(B,)``; time is ``k dt``.
+        dt: step [s].
+        q: true angles [rad], ``(B, n)``.
+        qdot: true rates [rad/s], ``(B, n)``.
+        noise: measurement noise added to ``q`` and ``qdot``, ``(B, 2, n)``.
+    """
+    nb, n = q.shape
+    out = np.empty((nb, 5 * n + 1), dtype=np.float32)
+    for i in range(nb):
+        _observe_into(ref, table, k[i], dt, q, 0, qdot, 0, noise, i, out)
+    return out
+
+
+@jit
+def _task_one(a, inertia, friction, dist, ref, table, constants, q, qdot, action, k, dt, method, noise,
+              record, obs, saturated, i, w, m):
+    """:func:`task_step` for environment ``i``; ``w``, ``m`` are the work arrays of ``step_one``."""
+    n = q.shape[1]
+    w_track, w_torque = constants[n], constants[n + 1]
+    max_rate, max_angle = constants[n + 2], constants[n + 3]
+    for j in range(n):
+        cmd = action[i, j] * constants[j]
+        tau = min(max(cmd, -constants[j]), constants[j])  # the actuator saturation
+        saturated[i, j] = abs(cmd) > constants[j]
+        record[i, 2 * n + j] = w[TAU, j] = tau
+        record[i, 3 * n + j] = cmd
+        w[Q0, j] = q[i, j]
+        w[V0, j] = qdot[i, j]
+    step_one(a, inertia, friction, dist, i, k * dt, dt, method, w, m)
+    track = 0.0
+    effort = 0.0
+    bad = False
+    for j in range(n):
+        qj, vj = w[STATE_Q, j], w[STATE_V, j]
+        record[i, j] = qj
+        record[i, n + j] = vj
+        record[i, 4 * n + j] = w[D0, j]
+        u = w[TAU, j] / constants[j]
+        effort += u * u
+        # not (a <= b) is True for NaN too
+        if not (abs(qj) <= max_angle) or not (abs(vj) <= max_rate):
+            bad = True
+    _observe_into(ref, table, k + 1, dt, record, 0, record, n, noise, i, obs)
+    for j in range(n):
+        e = record[i, j] - _reference_value(ref, table, k + 1, dt, j)  # true error, float64 reference
+        track += e * e
+    record[i, 5 * n] = -w_track * dt * track
+    record[i, 5 * n + 1] = -w_torque * dt * effort
+    record[i, 5 * n + 2] = 1.0 if bad else 0.0
+
+
+@jit
+def _reference_value(ref, table, k, dt, j):
+    """``qr_j`` at step ``k`` (from the table, or the formula past its end)."""
+    if k < table.shape[0]:
+        return table[k, 0, j]
+    return ref[0, j] + ref[1, j] * np.sin(ref[2, j] * k * dt + ref[3, j])
+
+
+@jit
+def _all_finite(x):
+    for v in x.ravel():
+        if not np.isfinite(v):
+            return False
+    return True
+
+
+@jit
+def task_step(plant_coupling, plant_inertia, plant_friction, plant_disturbance, ref, table, constants,
+              q, qdot, action, k, dt, method, noise, record, obs, saturated):
     """Saturate, integrate one step, observe, score and check ``B`` environments at once.
 
     Args:
@@ -150,47 +246,51 @@ def task_step(plant_coupling, plant_inertia, plant_friction, plant_disturbance, 
         plant_inertia: :attr:`ffsm_gym.dynamics.PlantArrays.inertia`.
         plant_friction: :attr:`ffsm_gym.dynamics.PlantArrays.friction`.
         plant_disturbance: :attr:`ffsm_gym.dynamics.PlantArrays.disturbance`.
-        ref: reference rows ``(B, 4, n)``.
-        tau_max: saturation level [N m], ``(n,)``.
+        ref: reference rows ``(4, n)``, shared by the environments.
+        table: :func:`reference_table` of ``ref``.
+        constants: :func:`task_constants`: saturation [N m] ``(n,)``, reward weights ``(2,)``,
+            ``[max_rate, max_angle]``.
         q: angles before the step [rad], ``(B, n)``.
         qdot: rates before the step [rad/s], ``(B, n)``.
         action: normalized torque command, ``(B, n)``.
-        t: time at the start of the step [s], ``(B,)``.
+        k: step index of each environment before the step, int ``(B,)``; time is ``k dt``.
         dt: step [s].
         method: 0 explicit Euler, 1 RK4.
-        weights: reward weights ``(2,)``.
-        bounds: ``[max_rate, max_angle]``.
         noise: measurement noise on the new observation, ``(B, 2, n)``.
+        record: output, the step record ``(B, 5 n + 3)`` (:func:`record_slices`).
+        obs: output, the new observations, float32 ``(B, 5 n + 1)``.
+        saturated: output, whether each torque command was clipped, bool ``(B, n)``.
 
     Returns:
-        The fields of :class:`StepResult`, in order.
+        ``False``, with nothing written, if an action is not finite; else ``True``.
     """
+    if not _all_finite(action):
+        return False
     nb, n = q.shape
-    tau_cmd = np.empty((nb, n))
-    tau = np.empty((nb, n))
-    sat = np.empty((nb, n), dtype=np.bool_)
-    dist = np.empty((nb, n))
+    m = np.empty((n, n))
+    w = np.empty((SCRATCH_ROWS, n))
     for i in range(nb):
-        for j in range(n):
-            tau_cmd[i, j] = action[i, j] * tau_max[j]
-            tau[i, j] = min(max(tau_cmd[i, j], -tau_max[j]), tau_max[j])  # the actuator saturation
-            sat[i, j] = abs(tau_cmd[i, j]) > tau_max[j]
-        disturbance_into(plant_disturbance[i], t[i], dist[i])
-    q_new, qd_new = step_kernel(plant_coupling, plant_inertia, plant_friction, plant_disturbance,
-                                 q, qdot, tau, t, dt, method)
-    obs = np.empty((nb, 5 * n + 1), dtype=np.float32)
-    row = np.empty(5 * n + 1)
-    terms = np.zeros((nb, 2))
-    bad = np.zeros(nb, dtype=np.bool_)
-    for i in range(nb):
-        _observe_into(ref[i], q_new[i], qd_new[i], t[i] + dt, noise[i], row)
-        obs[i] = row
-        for j in range(n):
-            e = q_new[i, j] - row[2 * n + j]  # true error against the float64 reference
-            u = tau[i, j] / tau_max[j]
-            terms[i, 0] -= weights[0] * dt * e * e
-            terms[i, 1] -= weights[1] * dt * u * u
-            # not (a <= b) is True for NaN too
-            if not (abs(q_new[i, j]) <= bounds[1]) or not (abs(qd_new[i, j]) <= bounds[0]):
-                bad[i] = True
-    return q_new, qd_new, obs, tau, tau_cmd, dist, sat, terms, bad
+        _task_one(plant_coupling, plant_inertia, plant_friction, plant_disturbance, ref, table, constants,
+                  q, qdot, action, k[i], dt, method, noise, record, obs, saturated, i, w, m)
+    return True
+
+
+#: Batch size from which :func:`task_step_parallel` spreads the batch over the cores.
+PARALLEL_MIN_BATCH: Final = 64
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def task_step_parallel(plant_coupling, plant_inertia, plant_friction, plant_disturbance, ref, table,
+                       constants, q, qdot, action, k, dt, method, noise, record, obs, saturated, n_chunks):
+    """:func:`task_step` with the batch split in ``n_chunks`` chunks over the CPU cores (large batches)."""
+    if not _all_finite(action):
+        return False
+    nb, n = q.shape
+    n_chunks = max(1, min(nb, n_chunks))
+    for c in numba.prange(n_chunks):
+        m = np.empty((n, n))
+        w = np.empty((SCRATCH_ROWS, n))
+        for i in range(c * nb // n_chunks, (c + 1) * nb // n_chunks):
+            _task_one(plant_coupling, plant_inertia, plant_friction, plant_disturbance, ref, table, constants,
+                      q, qdot, action, k[i], dt, method, noise, record, obs, saturated, i, w, m)
+    return True

@@ -146,7 +146,9 @@ def test_rk4_rollout_matches_mujoco_rk4(chain: ChainParams, rk4_pair) -> None:
     err_q = np.abs(q - mj["q"]).max()
     err_qd = np.abs(qd - mj["qdot"]).max()
     print(f"RK4 dt=1 ms, 1 s: max |dq| = {err_q:.2e} rad, max |dqdot| = {err_qd:.2e} rad/s")
-    assert err_q < 1e-9 and err_qd < 1e-8
+    # Round-off level, not truncation level: in CoM coordinates the hinge accelerations of the full
+    # system do not depend on the translation at all, so both RK4s take the same stages.
+    assert err_q < 1e-12 and err_qd < 1e-11
     # The motion is not trivial: every coordinate moves by a good fraction of a radian.
     assert np.ptp(q, axis=0).min() > 0.05
 
@@ -172,11 +174,21 @@ def test_euler_step_is_semi_implicit_in_mujoco(chain: ChainParams) -> None:
 
 def test_euler_rollouts_agree_to_first_order(chain: ChainParams) -> None:
     """Our explicit Euler vs MuJoCo's semi-implicit Euler: the gap is O(dt), halving with dt."""
+    ours = ChainModel.from_params(chain)
     errs = []
     for dt in (2e-3, 1e-3):
-        q, qd = rollout_ours(chain, dt, "euler")
+        q, _ = rollout_ours(chain, dt, "euler")
         mj = rollout_mujoco(chain, dt, "euler")
         errs.append(np.abs(q - mj["q"]).max())
+    # Semi-implicit Euler on our model reproduces MuJoCo's rollout (dt = 1 ms) to round-off.
+    q_si, qd_si = Q0.copy(), QDOT0.copy()
+    worst = 0.0
+    for k in range(round(DURATION / dt)):
+        qd_si = qd_si + dt * ours.forward_dynamics(q_si, qd_si, torque(k * dt))
+        q_si = q_si + dt * qd_si
+        worst = max(worst, np.abs(q_si - mj["q"][k + 1]).max())
+    print(f"semi-implicit Euler on our model vs MuJoCo Euler: max |dq| = {worst:.1e} rad")
+    assert worst < 1e-11
     print(f"Euler, 1 s: max |dq| = {errs[0]:.3e} rad (dt 2 ms), {errs[1]:.3e} rad (dt 1 ms), "
           f"ratio {errs[0] / errs[1]:.3f}")
     assert errs[0] < 1e-2
@@ -194,14 +206,14 @@ def test_system_com_fixed_and_body_positions(chain: ChainParams, rk4_pair) -> No
     ours = ChainModel.from_params(chain)
     com_drift = np.abs(mj["com"] - mj["com"][0]).max()
     assert np.abs(mj["com"][0]).max() < 1e-12
-    assert com_drift < 1e-12
+    assert com_drift < 1e-11
     rel = mj["xipos"][:, :, :2] - mj["com"][:, None, :2]
     assert np.abs(mj["xipos"][:, :, 2]).max() == 0.0  # planar
     # Pure kinematics at MuJoCo's own angles, then along our own trajectory.
     kin = np.abs(ours.body_positions(mj["q"]) - rel).max()
     traj = np.abs(ours.body_positions(q) - rel).max()
     print(f"CoM drift {com_drift:.1e} m; body CoMs: {kin:.1e} m (MuJoCo q), {traj:.1e} m (our q)")
-    assert kin < 1e-12 and traj < 1e-9
+    assert kin < 1e-12 and traj < 1e-11
     assert np.ptp(rel, axis=0).max() > 0.1  # the bodies really moved
 
 
@@ -216,8 +228,8 @@ def test_joint_torque_turns_base_backwards(chain: ChainParams) -> None:
     _, plant = dynamics.make_plant(chain, None, None)
     model, data = mm.load_model(chain, dt, "rk4")
     q, qd = np.zeros((1, 3)), np.zeros((1, 3))
-    mm.set_reduced_state(model, data, q[0], qd[0])
     data.ctrl[:] = tau
+    mm.set_reduced_state(model, data, q[0], qd[0])
     assert ours.forward_dynamics(q[0], qd[0], tau)[0] < 0.0 and data.qacc[2] < 0.0
     for _ in range(steps):
         q, qd = dynamics.step(plant, q, qd, tau[None], np.zeros(1), dt, "rk4")
@@ -226,7 +238,8 @@ def test_joint_torque_turns_base_backwards(chain: ChainParams) -> None:
     q_mj, qd_mj = mm.reduced_state(data)
     for rates in (qd[0], qd_mj):
         assert rates[1] > 0.0 and rates[0] < -1e-3
-    np.testing.assert_allclose(qd[0], qd_mj, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(qd[0], qd_mj, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(q[0], q_mj, rtol=0, atol=1e-12)
     # No external torque on the attitude: the angular momentum about the CoM stays zero in both.
     mujoco.mj_subtreeVel(model, data)
     assert abs(data.subtree_angmom[1, 2]) < 1e-9

@@ -1,0 +1,65 @@
+"""Per-episode randomization of the disturbance and the model mismatch (for training and studies)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ffsm_gym.params import Disturbance, UnknownDynamics, check_finite
+
+
+def _check_range(name: str, value: tuple[float, float], lower: float = -math.inf) -> tuple[float, float]:
+    try:
+        lo, hi = (check_finite(f"{name}[{i}]", v) for i, v in enumerate(value))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a (low, high) pair of finite numbers, got {value!r}") from exc
+    if not lower <= lo <= hi:
+        raise ValueError(f"{name} must satisfy {lower} <= low <= high, got {value!r}")
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class Randomization:
+    """Uniform ranges ``(low, high)`` drawn at every ``reset`` from the env's seeded RNG.
+
+    Draw order (fixed, so a seed gives the same episode): mass scale, inertia scale, friction scale,
+    then per coordinate the disturbance amplitudes, frequencies and phases, then one onset time for
+    all coordinates. Friction scales the paper's default joint friction (viscous 2 N m s/rad,
+    Coulomb 1 N m on joints 1 and 2).
+    """
+
+    mass_scale: tuple[float, float] = (0.9, 1.3)  #: [-] plant / nominal mass, every body
+    inertia_scale: tuple[float, float] = (0.9, 1.3)  #: [-] plant / nominal inertia, every body
+    friction_scale: tuple[float, float] = (0.0, 2.0)  #: [-] times the default joint friction
+    amplitude: tuple[float, float] = (0.0, 25.0)  #: [N m] disturbance amplitude per coordinate
+    frequency: tuple[float, float] = (2.0, 15.0)  #: [rad/s] disturbance frequency per coordinate
+    phase: tuple[float, float] = (0.0, 2 * math.pi)  #: [rad] disturbance phase per coordinate
+    onset: tuple[float, float] = (2.0, 15.0)  #: [s] disturbance onset, shared by the coordinates
+
+    def __post_init__(self) -> None:
+        for name in ("mass_scale", "inertia_scale"):
+            lo, hi = _check_range(f"randomization.{name}", getattr(self, name), 0.0)
+            if lo <= 0.0:
+                raise ValueError(f"randomization.{name} must be positive, got {(lo, hi)!r}")
+            object.__setattr__(self, name, (lo, hi))
+        for name, lower in (("friction_scale", 0.0), ("amplitude", 0.0), ("frequency", 0.0),
+                            ("phase", -math.inf), ("onset", 0.0)):
+            object.__setattr__(self, name, _check_range(f"randomization.{name}", getattr(self, name), lower))
+
+    def sample(self, rng: np.random.Generator, n: int) -> tuple[UnknownDynamics, Disturbance]:
+        """Draw one episode's unknown dynamics and disturbance for ``n`` coordinates."""
+        mass, inertia, friction = (rng.uniform(*r) for r in (self.mass_scale, self.inertia_scale,
+                                                             self.friction_scale))
+        base = UnknownDynamics()
+        viscous = tuple(friction * v for v in _pad(base.viscous, n))
+        coulomb = tuple(friction * v for v in _pad(base.coulomb, n))
+        unknown = UnknownDynamics(mass, inertia, viscous, coulomb, base.coulomb_velocity)
+        amp, freq, phase = (tuple(rng.uniform(*r, n)) for r in (self.amplitude, self.frequency, self.phase))
+        return unknown, Disturbance(amp, freq, phase, float(rng.uniform(*self.onset)))
+
+
+def _pad(values: tuple[float, ...], n: int) -> tuple[float, ...]:
+    """The default per-joint values extended (with the last joint's value) or cut to ``n`` entries."""
+    return (values + (values[-1],) * n)[:n]

@@ -1,0 +1,212 @@
+"""A natively batched ``FFSMTrack-v0``: ``N`` plants stepped as arrays by the one dynamics core.
+
+Reachable as ``gymnasium.make_vec("FFSMTrack-v0", num_envs=N, vectorization_mode="vector_entry_point")``.
+Each sub-environment behaves exactly like a single ``FFSMTrackEnv`` seeded with ``seed + i``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numba
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ffsm_gym import dynamics
+from ffsm_gym.env import FFSMTrackEnv
+from ffsm_gym.params import as_vector
+from ffsm_gym.task import (
+    PARALLEL_MIN_BATCH,
+    RECORD_FIELDS,
+    REWARD_TERMS,
+    observe,
+    record_size,
+    record_slices,
+    task_step,
+    task_step_parallel,
+)
+
+
+class FFSMTrackVectorEnv(VectorEnv):
+    """``num_envs`` copies of :class:`~ffsm_gym.env.FFSMTrackEnv` stepped together.
+
+    Keyword arguments other than those below are the single env's (same defaults, same validation).
+
+    Args:
+        num_envs: number of sub-environments ``N``.
+        max_episode_steps: truncate each sub-environment after this many steps (the registered
+            20000 by default); the single env's own ``duration`` also truncates.
+        autoreset_mode: ``AutoresetMode.NEXT_STEP`` (default, as Gymnasium's ``SyncVectorEnv``: a
+            finished sub-environment resets on the following ``step``, ignoring that action) or
+            ``AutoresetMode.SAME_STEP`` (it resets at once; ``infos["final_obs"]`` and
+            ``infos["final_info"]`` hold the last observation and info of the finished episode).
+        **env_kwargs: keywords of :class:`~ffsm_gym.env.FFSMTrackEnv`.
+
+    ``infos`` holds every key of the single env's ``info`` as an array over sub-environments.
+    """
+
+    metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int, max_episode_steps: int | None = None,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, **env_kwargs: Any) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if env_kwargs.get("render_mode") is not None:
+            raise ValueError("render_mode is not supported by the batched env; render a single env")
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
+                             f"got {autoreset_mode!r}") from None
+        if mode == AutoresetMode.DISABLED:
+            raise ValueError("autoreset_mode Disabled is not supported; use NextStep or SameStep")
+        #: The template single env: holds and validates the configuration, never stepped.
+        self.template = FFSMTrackEnv(**env_kwargs)
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        self.num_envs = int(num_envs)
+        steps = self.template.max_steps
+        if max_episode_steps is not None:
+            if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int | np.integer) \
+                    or max_episode_steps < 1:
+                raise ValueError(f"max_episode_steps must be a positive integer, got {max_episode_steps!r}")
+            steps = min(steps, int(max_episode_steps))
+        self.max_steps = steps
+        self.nominal_model = self.template.nominal_model
+        self.dt = self.template.dt
+        self.single_observation_space = self.template.observation_space
+        self.single_action_space = self.template.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        n, b = self.template.chain.n_dof, self.num_envs
+        self._n = n
+        self._plant = dynamics.stack_plants([self.template._plant] * b)
+        #: Chunks for the multi-core kernel, or 0 to run the serial kernel (small batches).
+        self._n_chunks = 4 * numba.get_num_threads() if b >= PARALLEL_MIN_BATCH else 0
+        self._same_step = mode == AutoresetMode.SAME_STEP
+        self._zero_noise = np.zeros((b, 2, n))
+        self._record_width = record_size(n)
+        self._q = np.tile(self.template._q, (b, 1))
+        self._qdot = np.tile(self.template._qdot, (b, 1))
+        self._k = np.zeros(b, dtype=np.int64)
+        self._obs = np.zeros((b, *self.single_observation_space.shape), np.float32)
+        self._needs_reset = np.zeros(b, dtype=bool)
+        self._rngs = [seeding.np_random()[0] for _ in range(b)]
+        self._cols = record_slices(n)
+        self.conditions: list[tuple[Any, Any]] = [self.template.episode_conditions] * b
+
+    # ------------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | list[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset all (or ``options["reset_mask"]``) sub-environments; sub-env ``i`` gets ``seed + i``."""
+        options = {} if options is None else dict(options)
+        mask = np.asarray(options.pop("reset_mask", np.ones(self.num_envs, bool)))
+        if mask.shape != (self.num_envs,) or mask.dtype != bool:
+            raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},)")
+        seeds = self._seeds(seed)
+        unknown = set(options) - {"q", "qdot"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: ['q', 'qdot', 'reset_mask']")
+        q0 = as_vector("options['q']", options.get("q", self.template.scenario.q0), self._n)
+        qdot0 = as_vector("options['qdot']", options.get("qdot", self.template.scenario.qdot0), self._n)
+        idx = np.flatnonzero(mask)
+        for i in idx:
+            if seeds[i] is not None or seed is None:
+                self._rngs[i] = seeding.np_random(seeds[i])[0]
+        self._reset_envs(idx, q0, qdot0)
+        return self._obs, {"q": self._q.copy(), "qdot": self._qdot.copy(), "t": self._k * self.dt}
+
+    def _seeds(self, seed: int | list[int | None] | None) -> list[int | None]:
+        if seed is None:
+            return [None] * self.num_envs
+        if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
+            return [int(seed) + i for i in range(self.num_envs)]
+        seeds = list(seed)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"seed must be an int or a list of {self.num_envs} seeds, got {len(seeds)}")
+        return seeds
+
+    def _reset_envs(self, idx: np.ndarray, q0: tuple[float, ...], qdot0: tuple[float, ...]) -> None:
+        """Put sub-environments ``idx`` at their initial state (drawing new plants if randomized)."""
+        if len(idx) == 0:
+            return
+        # Fresh arrays: the old ones are views of a step record already handed out in ``infos``.
+        self._q, self._qdot, self._obs = self._q.copy(), self._qdot.copy(), self._obs.copy()
+        self._q[idx] = q0
+        self._qdot[idx] = qdot0
+        self._k[idx] = 0
+        self._needs_reset[idx] = False
+        if self.template.randomization is not None:
+            for i in idx:
+                row = self.template.sample_plant(self._rngs[i])
+                for field, value in zip(self._plant, row, strict=True):
+                    field[i] = value[0]
+                self.conditions[i] = self.template.episode_conditions
+        tpl = self.template
+        self._obs[idx] = observe(tpl._ref, tpl._table, self._k[idx], self.dt, self._q[idx], self._qdot[idx],
+                                 self._noise(idx))
+
+    def _noise(self, idx: np.ndarray) -> np.ndarray:
+        """Measurement noise ``(len(idx), 2, n)``, each row from its sub-environment's RNG."""
+        std = self.template.noise_std
+        if std == 0.0:
+            return np.zeros((len(idx), 2, self._n))
+        return np.stack([self._rngs[i].normal(0.0, std, (2, self._n)) for i in idx])
+
+    # ------------------------------------------------------------------------------------------
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Step every sub-environment with its row of ``actions`` (normalized torques, ``(N, n)``)."""
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, self._n):
+            raise ValueError(f"actions dimension mismatch: expected shape ({self.num_envs}, {self._n}), "
+                             f"got {a.shape}")
+        resetting = self._needs_reset
+        any_resetting = bool(resetting.any())
+        noise = self._zero_noise
+        if self.template.noise_std > 0.0:
+            noise = np.zeros_like(noise)
+            active = np.flatnonzero(~resetting)
+            noise[active] = self._noise(active)
+        record = np.empty((self.num_envs, self._record_width))
+        obs = np.empty_like(self._obs)
+        saturated = np.empty((self.num_envs, self._n), np.bool_)
+        tpl = self.template
+        args = (*self._plant, tpl._ref, tpl._table, tpl._constants, self._q, self._qdot, a, self._k, self.dt,
+                tpl._method, noise, record, obs, saturated)
+        ok = task_step_parallel(*args, self._n_chunks) if self._n_chunks else task_step(*args)
+        if not ok:
+            i = int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])
+            raise ValueError(f"actions must be finite, got {a[i]} for sub-environment {i}")
+        cols = self._cols
+        # The record's columns become the new state: _reset_envs copies before writing into them.
+        self._q, self._qdot, self._obs = record[:, cols["q"]], record[:, cols["qdot"]], obs
+        self._k += 1
+        infos: dict[str, Any] = {name: record[:, cols[name]] for name in RECORD_FIELDS[:5]}
+        tracking, effort, flag = record[:, cols[REWARD_TERMS[0]].start:].T
+        terminated = flag > 0.0
+        infos.update({"t": self._k * self.dt, "saturated": saturated, "diverged": terminated,
+                      REWARD_TERMS[0]: tracking, REWARD_TERMS[1]: effort})
+        rewards = tracking + effort
+        truncated = self._k >= self.max_steps
+        if any_resetting:  # NEXT_STEP: these finished last step; reset them instead of stepping
+            idx = np.flatnonzero(resetting)
+            terminated = terminated.copy()
+            self._reset_envs(idx, self.template.scenario.q0, self.template.scenario.qdot0)
+            rewards[idx], terminated[idx], truncated[idx] = 0.0, False, False
+            infos["q"][idx], infos["qdot"][idx], infos["t"][idx] = self._q[idx], self._qdot[idx], 0.0
+        done = terminated | truncated
+        if self._same_step:
+            if done.any():
+                infos["final_obs"], infos["_final_obs"] = obs.copy(), done
+                infos["final_info"] = {k: v.copy() for k, v in infos.items() if not k.startswith("final")}
+                infos["_final_info"] = done
+                self._reset_envs(np.flatnonzero(done), tpl.scenario.q0, tpl.scenario.qdot0)
+        else:
+            self._needs_reset = done
+        return self._obs, rewards, terminated, truncated, infos
+
+    @property
+    def np_random_list(self) -> list[np.random.Generator]:
+        """The per-sub-environment RNGs."""
+        return self._rngs

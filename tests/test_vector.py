@@ -1,0 +1,136 @@
+"""The batched FFSMTrack-v0: Gymnasium VectorEnv contract and equivalence with the single env."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import ffsm_gym  # noqa: F401
+from ffsm_gym.env import FFSMTrackEnv
+from ffsm_gym.randomization import Randomization
+from ffsm_gym.vector import FFSMTrackVectorEnv
+
+KWARGS = [
+    {},
+    {"noise_std": 0.05, "integrator": "rk4", "scenario": "constant"},
+    {"randomization": Randomization(), "payload": True},
+]
+
+
+def make_vec(n, **kwargs):
+    return gym.make_vec("FFSMTrack-v0", num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+
+
+def test_make_vec_contract():
+    env = make_vec(4)
+    assert isinstance(env, FFSMTrackVectorEnv)
+    assert env.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    assert env.single_observation_space == FFSMTrackEnv().observation_space
+    assert env.single_action_space == FFSMTrackEnv().action_space
+    assert env.observation_space.shape == (4, 16) and env.action_space.shape == (4, 3)
+    assert env.max_steps == 20_000
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (4, 16) and obs.dtype == np.float32 and obs in env.observation_space
+    obs, rew, term, trunc, info = env.step(env.action_space.sample())
+    assert rew.shape == term.shape == trunc.shape == (4,)
+    assert info["q"].shape == (4, 3) and info["saturated"].dtype == bool
+
+
+@pytest.mark.parametrize("kwargs", KWARGS)
+@pytest.mark.parametrize("num_envs", [3, 70])  # 70 runs the multi-core kernel
+def test_each_sub_env_matches_a_single_env(kwargs, num_envs):
+    """Env i of the batch seeded with s gives the single env's trajectory seeded with s + i."""
+    steps, seed = 60, 11
+    vec = FFSMTrackVectorEnv(num_envs, **kwargs)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1.2, 1.2, (steps, num_envs, 3))
+    obs_v, _ = vec.reset(seed=seed)
+    trace_v = [obs_v]
+    info_v = []
+    for k in range(steps):
+        obs, rew, term, trunc, info = vec.step(actions[k])
+        trace_v.append(obs)
+        info_v.append((rew, info["q"].copy(), info["tau"].copy(), info["disturbance"].copy()))
+    for i in sorted({0, num_envs - 1}):
+        env = FFSMTrackEnv(**kwargs)
+        obs, _ = env.reset(seed=seed + i)
+        np.testing.assert_array_equal(obs, trace_v[0][i])
+        for k in range(steps):
+            obs, rew, _, _, info = env.step(actions[k, i])
+            np.testing.assert_array_equal(obs, trace_v[k + 1][i])
+            assert rew == info_v[k][0][i]
+            np.testing.assert_array_equal(info["q"], info_v[k][1][i])
+            np.testing.assert_array_equal(info["tau"], info_v[k][2][i])
+            np.testing.assert_array_equal(info["disturbance"], info_v[k][3][i])
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_autoreset_after_truncation(mode):
+    env = FFSMTrackVectorEnv(2, max_episode_steps=5, autoreset_mode=mode)
+    single = FFSMTrackEnv()
+    first, _ = env.reset(seed=0)
+    reset_obs, _ = single.reset(seed=0)
+    action = np.full((2, 3), 0.3)
+    for _ in range(4):
+        env.step(action)
+    obs, rew, term, trunc, info = env.step(action)
+    assert trunc.all() and not term.any()
+    if mode == AutoresetMode.SAME_STEP:
+        np.testing.assert_array_equal(obs[0], reset_obs)
+        assert info["_final_obs"].all()
+        assert info["final_obs"][0][15] == pytest.approx(0.005)
+    else:
+        assert obs[0][15] == pytest.approx(0.005)
+        obs, rew, term, trunc, info = env.step(action)  # this step's action is ignored: reset
+        np.testing.assert_array_equal(obs[0], reset_obs)
+        np.testing.assert_array_equal(rew, 0.0)
+        assert not trunc.any()
+    obs, *_ = env.step(action)
+    assert obs[0][15] == pytest.approx(0.001)
+
+
+def test_divergence_terminates_only_that_sub_env():
+    env = FFSMTrackVectorEnv(3)
+    env.reset(seed=0, options={"q": [0.0, 0.0, 0.0], "qdot": [0.0, 0.0, 49.99]})
+    actions = np.zeros((3, 3))
+    actions[1, 2] = 1.0
+    _, _, term, _, info = env.step(actions)
+    np.testing.assert_array_equal(term, [False, True, False])
+    np.testing.assert_array_equal(info["diverged"], term)
+
+
+def test_reset_mask_resets_only_selected():
+    env = FFSMTrackVectorEnv(3)
+    env.reset(seed=0)
+    for _ in range(3):
+        obs, *_ = env.step(np.zeros((3, 3)))
+    obs, _ = env.reset(options={"reset_mask": np.array([True, False, False])})
+    assert obs[0, 15] == 0.0 and obs[1, 15] == pytest.approx(0.003)
+
+
+def test_infos_of_a_past_step_stay_unchanged():
+    env = FFSMTrackVectorEnv(2, max_episode_steps=2)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros((2, 3)))
+    kept = info["q"].copy()
+    for _ in range(3):
+        env.step(np.ones((2, 3)))
+    np.testing.assert_array_equal(info["q"], kept)
+
+
+@pytest.mark.parametrize(
+    ("call", "match"),
+    [
+        (lambda: FFSMTrackVectorEnv(0), "num_envs"),
+        (lambda: FFSMTrackVectorEnv(2, max_episode_steps=0), "max_episode_steps"),
+        (lambda: FFSMTrackVectorEnv(2, autoreset_mode="Sometimes"), "autoreset_mode"),
+        (lambda: FFSMTrackVectorEnv(2, dt=-1.0), "dt"),
+        (lambda: FFSMTrackVectorEnv(2).step(np.zeros((3, 3))), "actions dimension"),
+        (lambda: FFSMTrackVectorEnv(2).step(np.array([[0, 0, 0], [0, np.nan, 0]])), "sub-environment 1"),
+        (lambda: FFSMTrackVectorEnv(2).reset(seed=[1, 2, 3]), "seed"),
+        (lambda: FFSMTrackVectorEnv(2).reset(options={"speed": 1}), "unknown reset option"),
+    ],
+)
+def test_bad_input(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
