@@ -30,6 +30,9 @@ INTEGRATORS: Final = ("euler", "rk4")
 
 #: Decorator of every compiled kernel of the project (cached on disk, no fast-math reordering).
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+#: Decorator of the kernels' building blocks: inlined into their callers (a call with array arguments
+#: costs more than the arithmetic of a small chain).
+inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -232,7 +235,7 @@ STATE_Q, STATE_V = _Q, _V
 SCRATCH_ROWS: Final = 18
 
 
-@jit
+@inline
 def _mass_and_bias(a, inertia, i, w, m):
     """``m = M(q)`` and ``w[_BIAS] = C(q, qdot) qdot`` of plant ``i`` at ``q = w[_Q]``, ``qdot = w[_V]``."""
     n = w.shape[1]
@@ -263,7 +266,7 @@ def _mass_and_bias(a, inertia, i, w, m):
             m[k, p] += m[k, p + 1]
 
 
-@jit
+@inline
 def _solve_spd(m, w, out):
     """Solve ``m x = w[_RHS]`` into ``w[out]`` for symmetric positive definite ``m`` (Cholesky, in place)."""
     n = m.shape[0]
@@ -289,7 +292,7 @@ def _solve_spd(m, w, out):
         w[out, r] = s / m[r, r]
 
 
-@jit
+@inline
 def _disturbance(dist, i, t, j):
     """``d_j(t) = A_j sin(w_j t + phase_j)`` if ``t >= onset_j`` else 0, for plant ``i``."""
     if t >= dist[i, 3, j]:
@@ -297,7 +300,7 @@ def _disturbance(dist, i, t, j):
     return 0.0
 
 
-@jit
+@inline
 def _accel(a, inertia, friction, dist, i, t, w, m, out):
     """``w[out] = qddot``: ``M qddot = tau - C qdot - tau_friction(qdot) - d(t)`` at ``w[_Q], w[_V]``.
 
@@ -314,7 +317,7 @@ def _accel(a, inertia, friction, dist, i, t, w, m, out):
     _solve_spd(m, w, out)
 
 
-@jit
+@inline
 def step_one(a, inertia, friction, dist, i, t, dt, method, w, m):
     """Advance plant ``i`` by ``dt`` [s] from time ``t`` [s] with the torque held (zero-order hold).
 

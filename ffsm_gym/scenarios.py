@@ -8,7 +8,7 @@ from typing import Final
 
 import numpy as np
 
-from ffsm_gym.dynamics import jit
+from ffsm_gym.dynamics import inline, jit
 from ffsm_gym.params import as_vector
 
 
@@ -40,7 +40,7 @@ class SinusoidalReference:
         return np.array([self.offset, self.amplitude, self.frequency, self.phase])
 
 
-@jit
+@inline
 def reference_into(ref, t, out):
     """Write rows ``qr``, ``qr_dot``, ``qr_ddot`` ``(3, n)`` of the reference ``ref (4, n)`` at time ``t``."""
     for j in range(ref.shape[1]):

@@ -12,7 +12,7 @@ from typing import Final, NamedTuple
 import numba
 import numpy as np
 
-from ffsm_gym.dynamics import D0, Q0, SCRATCH_ROWS, STATE_Q, STATE_V, TAU, V0, jit, step_one
+from ffsm_gym.dynamics import D0, Q0, SCRATCH_ROWS, STATE_Q, STATE_V, TAU, V0, inline, jit, step_one
 from ffsm_gym.params import check_nonnegative, check_positive
 from ffsm_gym.scenarios import reference_into
 
@@ -139,7 +139,7 @@ def _reference_rows(ref, t):
     return out
 
 
-@jit
+@inline
 def _observe_into(ref, table, k, dt, q, q_col, qdot, v_col, noise, i, out):
     """Write observation ``i`` ``[q + noise, qdot + noise, qr, qr_dot, qr_ddot, t]`` into ``out[i]``.
 
@@ -182,7 +182,7 @@ def observe(ref, table, k, dt, q, qdot, noise):
     return out
 
 
-@jit
+@inline
 def _task_one(a, inertia, friction, dist, ref, table, constants, q, qdot, action, k, dt, method, noise,
               record, obs, saturated, i, w, m):
     """:func:`task_step` for environment ``i``; ``w``, ``m`` are the work arrays of ``step_one``."""
@@ -220,7 +220,7 @@ def _task_one(a, inertia, friction, dist, ref, table, constants, q, qdot, action
     record[i, 5 * n + 2] = 1.0 if bad else 0.0
 
 
-@jit
+@inline
 def _reference_value(ref, table, k, dt, j):
     """``qr_j`` at step ``k`` (from the table, or the formula past its end)."""
     if k < table.shape[0]:
@@ -228,7 +228,7 @@ def _reference_value(ref, table, k, dt, j):
     return ref[0, j] + ref[1, j] * np.sin(ref[2, j] * k * dt + ref[3, j])
 
 
-@jit
+@inline
 def _all_finite(x):
     for v in x.ravel():
         if not np.isfinite(v):

@@ -24,7 +24,6 @@ from ffsm_gym.task import (
     observe,
     record_size,
     record_slices,
-    task_step,
     task_step_parallel,
 )
 
@@ -82,8 +81,10 @@ class FFSMTrackVectorEnv(VectorEnv):
         n, b = self.template.chain.n_dof, self.num_envs
         self._n = n
         self._plant = dynamics.stack_plants([self.template._plant] * b)
-        #: Chunks for the multi-core kernel, or 0 to run the serial kernel (small batches).
-        self._n_chunks = 4 * numba.get_num_threads() if b >= PARALLEL_MIN_BATCH else 0
+        #: Chunks of the batch for the multi-core kernel (one chunk for a small batch; its code is
+        #: faster than the single-threaded kernel's even on one core: numba compiles parallel loop
+        #: bodies with non-aliasing arrays).
+        self._n_chunks = 4 * numba.get_num_threads() if b >= PARALLEL_MIN_BATCH else 1
         self._same_step = mode == AutoresetMode.SAME_STEP
         self._zero_noise = np.zeros((b, 2, n))
         self._record_width = record_size(n)
@@ -174,8 +175,7 @@ class FFSMTrackVectorEnv(VectorEnv):
         tpl = self.template
         args = (*self._plant, tpl._ref, tpl._table, tpl._constants, self._q, self._qdot, a, self._k, self.dt,
                 tpl._method, noise, record, obs, saturated)
-        ok = task_step_parallel(*args, self._n_chunks) if self._n_chunks else task_step(*args)
-        if not ok:
+        if not task_step_parallel(*args, self._n_chunks):
             i = int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])
             raise ValueError(f"actions must be finite, got {a[i]} for sub-environment {i}")
         cols = self._cols

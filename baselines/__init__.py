@@ -1,0 +1,68 @@
+"""Sliding-mode baseline controllers for ``FFSMTrack-v0`` (``shared/MODEL.md`` section 5).
+
+``make_controller("tdlnsmc", env)`` builds the paper's TD-LnSMC with the table 2 gains; the others
+are ``"lnsmc"``, ``"lsmc"`` and ``"fosmc"``. Every controller has Stable-Baselines3's
+``predict(observation, state, episode_start, deterministic)``.
+"""
+
+from baselines.controllers import (
+    CONTROLLERS,
+    FOSMC,
+    FOSMC_DEFAULT_MEMORY,
+    LSMC,
+    LnSMC,
+    SlidingModeController,
+    TDLnSMC,
+    computed_torque_action,
+    make_controller,
+)
+from baselines.fractional import ShortMemoryGL, gl_apply, gl_weights
+from baselines.gains import (
+    DEFAULT_PRESET,
+    PRESETS,
+    FOSMCGains,
+    Gains,
+    LnSMCGains,
+    LSMCGains,
+    TDLnSMCGains,
+)
+from baselines.rollout import Episode, Predictor, rollout
+from baselines.surfaces import (
+    FractionalSurface,
+    LinearSurface,
+    LogarithmicSurface,
+    SlidingSurface,
+    SurfaceValue,
+    TimeDelaySurface,
+)
+
+__all__ = [
+    "CONTROLLERS",
+    "DEFAULT_PRESET",
+    "FOSMC",
+    "FOSMC_DEFAULT_MEMORY",
+    "LSMC",
+    "PRESETS",
+    "Episode",
+    "FOSMCGains",
+    "FractionalSurface",
+    "Gains",
+    "LSMCGains",
+    "LinearSurface",
+    "LnSMC",
+    "LnSMCGains",
+    "LogarithmicSurface",
+    "Predictor",
+    "ShortMemoryGL",
+    "SlidingModeController",
+    "SlidingSurface",
+    "SurfaceValue",
+    "TDLnSMC",
+    "TDLnSMCGains",
+    "TimeDelaySurface",
+    "computed_torque_action",
+    "gl_apply",
+    "gl_weights",
+    "make_controller",
+    "rollout",
+]

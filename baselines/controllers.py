@@ -1,0 +1,391 @@
+r"""The four sliding-mode controllers of ``shared/MODEL.md`` section 5, from shared parts.
+
+Each controller is a sliding surface (:mod:`baselines.surfaces`) plus one reaching gain, fed to one
+control law over the nominal model (:func:`computed_torque_action`),
+
+    tau = M(q) (qr_ddot - a_eq - k_reach S) + C(q, qdot) qdot,
+    action = tau / tau_max,
+
+*not* clipped: the env clips it, which is the actuator saturation, so that saturation happens once,
+at the plant input, and ``info["saturated"]`` and ``info["tau_command"]`` show the law's command.
+The errors
+``e = q - qr``, ``edot = qdot - qr_dot`` come from the observation only; ``M`` and ``C qdot`` from
+the nominal :class:`~ffsm_gym.dynamics.ChainModel` (Table 1, no payload, no friction), never from
+the true plant.
+
+All controllers follow Stable-Baselines3's predictor protocol,
+``predict(observation, state=None, episode_start=None, deterministic=True) -> (action, state)``,
+batch-first: observations ``(5 n + 1,)`` or ``(B, 5 n + 1)`` give float32 actions ``(n,)`` or
+``(B, n)``. Their memory (previous ``S``, GL history) is internal and per batch element, so the
+returned ``state`` is always ``None``; ``episode_start`` (bool ``(B,)``) clears the memory of the
+flagged elements before acting, :meth:`SlidingModeController.reset` clears all of it. Each call
+is one control sample of ``dt``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar, Final, Generic, Self, TypeVar
+
+import numpy as np
+
+from baselines.gains import DEFAULT_PRESET, FOSMCGains, Gains, LnSMCGains, LSMCGains, TDLnSMCGains
+from baselines.surfaces import (
+    FractionalSurface,
+    LinearSurface,
+    LogarithmicSurface,
+    SlidingSurface,
+    TimeDelaySurface,
+)
+from ffsm_gym.dynamics import ChainModel, bias_force, jit, mass_matrix
+from ffsm_gym.task import split_observation
+
+#: [samples] default GL window of :class:`FOSMC`: the full default episode (20 s at 1 ms), i.e. the
+#: exact GL sums. Chosen by measurement (see the FOSMC docstring): shorter windows shift the
+#: tracking metrics by several per cent, and the full memory still costs less than twice TD-LnSMC.
+FOSMC_DEFAULT_MEMORY: Final = 20_000
+
+G = TypeVar("G", bound=Gains)
+
+
+@jit
+def computed_torque_action(coupling, inertia, q, qdot, qr_ddot, a_eq, s, k_reach,
+                           tau_max):
+    """Return the normalized torque ``tau / tau_max`` of the common control law, float32 ``(B, n)``.
+
+    ``tau = M(q) (qr_ddot - a_eq - k_reach s) + C(q, qdot) qdot`` over the nominal model; not
+    clipped (the plant saturates).
+
+    Args:
+        coupling: nominal ``A`` broadcast to ``(B, n, n)`` [kg m^2].
+        inertia: nominal ``I_k`` broadcast to ``(B, n)`` [kg m^2].
+        q: measured angles [rad], ``(B, n)``.
+        qdot: measured rates [rad/s], ``(B, n)``.
+        qr_ddot: reference accelerations [rad/s^2], ``(B, n)``.
+        a_eq: the surface's equivalent term [rad/s^2], ``(B, n)``.
+        s: sliding variable [rad/s], ``(B, n)``.
+        k_reach: reaching gain [1/s].
+        tau_max: saturation level per joint [N m], ``(n,)``.
+    """
+    nb, n = q.shape
+    m = mass_matrix(coupling, inertia, q)
+    bias = bias_force(coupling, q, qdot)
+    out = np.empty((nb, n), dtype=np.float32)
+    v = np.empty(n)
+    for i in range(nb):
+        for j in range(n):
+            v[j] = qr_ddot[i, j] - a_eq[i, j] - k_reach * s[i, j]
+        for j in range(n):
+            tau = bias[i, j]
+            for p in range(n):
+                tau += m[i, j, p] * v[p]
+            out[i, j] = tau / tau_max[j]
+    return out
+
+
+class SlidingModeController(ABC, Generic[G]):
+    """Shared machinery: observation handling, memory resets, the control law.
+
+    Subclasses set ``name``, ``gains_type`` and build their surface and reaching gain.
+
+    Args:
+        nominal_model: the model the controller may use (``env.unwrapped.nominal_model``).
+        dt: control sample time [s] (the surfaces with memory use it).
+        torque_limit: saturation level [N m], a float or one per coordinate.
+        gains: the method's gains; ``None`` for the ``"paper-high"`` preset.
+
+    Raises:
+        ValueError: if ``gains`` is not of the method's gains type, ``dt`` is not positive or
+            ``torque_limit`` is not positive with one entry per coordinate.
+    """
+
+    name: ClassVar[str]
+    gains_type: ClassVar[type[Gains]]
+
+    def __init__(self, nominal_model: ChainModel, dt: float, torque_limit: float | np.ndarray,
+                 gains: G | None = None) -> None:
+        if not isinstance(nominal_model, ChainModel):
+            raise ValueError(f"nominal_model must be a ChainModel, got {nominal_model!r}")
+        if gains is None:
+            gains = self.gains_type.preset(DEFAULT_PRESET)  # type: ignore[assignment]
+        if not isinstance(gains, self.gains_type):
+            raise ValueError(f"{type(self).__name__} needs {self.gains_type.__name__}, got {gains!r}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be positive, got {dt!r}")
+        n = nominal_model.n_dof
+        limit = np.broadcast_to(np.asarray(torque_limit, dtype=np.float64), (n,)).copy()
+        if not (np.isfinite(limit).all() and (limit > 0).all()):
+            raise ValueError(f"torque_limit must be positive, got {torque_limit!r}")
+        self.nominal_model = nominal_model
+        self.dt = float(dt)
+        self.torque_limit = limit
+        self.gains: G = gains
+        self.n_dof = n
+        self.surface = self._make_surface()
+        self.k_reach = self._reaching_gain()
+        self._model_tiles: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    @abstractmethod
+    def _make_surface(self) -> SlidingSurface:
+        """Return the method's sliding surface, built from ``self.gains`` (and ``self.dt``)."""
+
+    @abstractmethod
+    def _reaching_gain(self) -> float:
+        """Return the gain ``k_reach`` of the reaching law ``Sdot = -k_reach S``."""
+
+    @classmethod
+    def from_env(cls, env: Any, preset: str = DEFAULT_PRESET, **overrides: Any) -> Self:
+        """Build the controller for ``env`` from a gain preset with some gains overridden.
+
+        Takes the nominal model, ``dt`` and torque limit of ``env.unwrapped``.
+
+        Raises:
+            ValueError: for an unknown preset or gain name (the message lists the valid ones) or
+                an out-of-range gain.
+        """
+        base = env.unwrapped
+        return cls(base.nominal_model, base.dt, base.torque_limit,
+                   cls.gains_type.preset(preset, **overrides))  # type: ignore[arg-type]
+
+    def reset(self) -> None:
+        """Clear the memory of every batch element (and forget the batch size)."""
+        self.surface.reset(None)
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, None]:
+        """Return the normalized torque for ``observation``, SB3 style.
+
+        Args:
+            observation: ``(5 n + 1,)`` or ``(B, 5 n + 1)`` (layout of
+                :func:`ffsm_gym.task.split_observation`).
+            state: ignored; the memory is internal.
+            episode_start: bool ``(B,)`` (or a scalar for one observation); flagged elements
+                start a new episode, so their memory is cleared before acting.
+            deterministic: ignored; the controllers are deterministic.
+
+        Returns:
+            ``(action, None)``: float32 normalized torques ``tau / tau_max``, ``(n,)`` or ``(B, n)``,
+            unclipped (values beyond ``[-1, 1]`` saturate in the env).
+
+        Raises:
+            ValueError: if the observation's shape is wrong, ``episode_start`` does not have one
+                flag per observation, or the batch size changed without a :meth:`reset`.
+        """
+        obs = np.asarray(observation)
+        single = obs.ndim == 1
+        if obs.ndim not in (1, 2):
+            raise ValueError(f"observation must be 1-D or 2-D (B, obs_dim), got shape {obs.shape}")
+        o = split_observation(obs[None] if single else obs, self.n_dof)
+        nb = o.q.shape[0]
+        if episode_start is not None:
+            mask = np.asarray(episode_start, dtype=bool).reshape(-1)
+            if mask.shape != (nb,):
+                raise ValueError(f"episode_start must have one flag per observation ({nb}), "
+                                 f"got shape {np.shape(episode_start)}")
+            if mask.any():
+                self.surface.reset(mask)
+        s, a_eq = self.surface.evaluate(o.q - o.qr, o.qdot - o.qr_dot)
+        coupling, inertia = self._tiles(nb)
+        action = computed_torque_action(coupling, inertia, o.q, o.qdot, o.qr_ddot, a_eq, s,
+                                        self.k_reach, self.torque_limit)
+        return (action[0] if single else action), None
+
+    def _tiles(self, nb: int) -> tuple[np.ndarray, np.ndarray]:
+        """Nominal ``A`` and ``I_k`` broadcast to a batch of ``nb`` (cached per size)."""
+        tiles = self._model_tiles.get(nb)
+        if tiles is None:
+            m = self.nominal_model
+            tiles = (np.ascontiguousarray(np.broadcast_to(m.coupling, (nb, *m.coupling.shape))),
+                     np.ascontiguousarray(np.broadcast_to(m.inertia, (nb, *m.inertia.shape))))
+            self._model_tiles[nb] = tiles
+        return tiles
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.gains!r}, dt={self.dt}, torque_limit={self.torque_limit})"
+
+
+class LSMC(SlidingModeController[LSMCGains]):
+    r"""Linear sliding-mode control (computed torque with a linear surface).
+
+    .. math::
+
+        S = \dot e + k_1 e, \qquad
+        \tau = M(q) (\ddot q_r - k_1 \dot e - k_2 S) + C(q, \dot q) \dot q,
+
+    then saturation. On the nominal plant ``Sdot = -k2 S``, and on ``S = 0``, ``edot = -k1 e``.
+    Gains: :class:`~baselines.gains.LSMCGains` (reaching gain ``k2``, ``a_eq = k1 edot``).
+    """
+
+    name: ClassVar[str] = "lsmc"
+    gains_type: ClassVar[type[Gains]] = LSMCGains
+
+    def _make_surface(self) -> SlidingSurface:
+        return LinearSurface(self.gains.k1)
+
+    def _reaching_gain(self) -> float:
+        return self.gains.k2
+
+
+class LnSMC(SlidingModeController[LnSMCGains]):
+    r"""Logarithmic sliding-mode control (element-wise, ``shared/MODEL.md`` section 5).
+
+    .. math::
+
+        S = \beta \ln(k_1 |e| + 1) \operatorname{sgn}(e) + k_2 e + \dot e,
+
+        \tau = M(q) \Big(\ddot q_r - \frac{\beta k_1 \dot e}{k_1 |e| + 1} - k_2 \dot e - k_3 S\Big)
+               + C(q, \dot q) \dot q,
+
+    then saturation; all operations on vectors are element-wise. The middle terms are exactly
+    ``Sdot - eddot``, so on the nominal plant ``Sdot = -k3 S``.
+    Gains: :class:`~baselines.gains.LnSMCGains` (reaching gain ``k3``).
+    """
+
+    name: ClassVar[str] = "lnsmc"
+    gains_type: ClassVar[type[Gains]] = LnSMCGains
+
+    def _make_surface(self) -> SlidingSurface:
+        g = self.gains
+        return LogarithmicSurface(g.beta, g.k1, g.k2)
+
+    def _reaching_gain(self) -> float:
+        return self.gains.k3
+
+
+class TDLnSMC(SlidingModeController[TDLnSMCGains]):
+    r"""Time-delay logarithmic sliding-mode control, the paper's method (``shared/MODEL.md`` section 5).
+
+    With ``S0`` the LnSMC surface at sample ``k``,
+
+    .. math::
+
+        S_k = S0_k + k_4 S_{k-1}, \quad S_{-1} = 0, \qquad
+        S0_k = \beta \ln(k_1 |e_k| + 1) \operatorname{sgn}(e_k) + k_2 e_k + \dot e_k,
+
+        \tau_k = M(q_k) \Big(\ddot q_{r,k} - \frac{\beta k_1 \dot e_k}{k_1 |e_k| + 1} - k_2 \dot e_k
+                 - k_3 S_k\Big) + C(q_k, \dot q_k) \dot q_k,
+
+    then saturation (the LnSMC law with this ``S``; where ``k4`` enters is a choice of MODEL.md).
+    ``0 <= k4 < 1`` keeps the recursion stable; at a steady ``S0`` it acts as the reaching gain
+    ``k3 / (1 - k4)`` on ``S0`` (about 80 1/s with table 2), with a lag of ``1 / (1 - k4)``
+    samples. ``S_{k-1}`` is kept per batch element and cleared on reset.
+    Gains: :class:`~baselines.gains.TDLnSMCGains` (reaching gain ``k3``).
+    """
+
+    name: ClassVar[str] = "tdlnsmc"
+    gains_type: ClassVar[type[Gains]] = TDLnSMCGains
+
+    def _make_surface(self) -> SlidingSurface:
+        g = self.gains
+        return TimeDelaySurface(LogarithmicSurface(g.beta, g.k1, g.k2), g.k4)
+
+    def _reaching_gain(self) -> float:
+        return self.gains.k3
+
+
+class FOSMC(SlidingModeController[FOSMCGains]):
+    r"""Fractional-order sliding-mode control with Grunwald-Letnikov operators.
+
+    .. math::
+
+        S = \dot e + k_2 I^\alpha e + k_1 e, \qquad
+        \tau = M(q) (\ddot q_r - k_2 D^{1-\alpha} e - k_1 \dot e - k_3 S) + C(q, \dot q) \dot q,
+
+    then saturation. ``I^alpha`` and ``D^(1-alpha) = d/dt I^alpha`` are short-memory GL sums at
+    the sample time ``dt`` over the last ``memory`` samples of ``e``
+    (:class:`baselines.fractional.ShortMemoryGL`), lower terminal at the element's reset; on the
+    nominal plant ``Sdot = -k3 S``. A non-zero ``e`` at reset is a step for the GL derivative,
+    so the first samples can saturate.
+    Gains: :class:`~baselines.gains.FOSMCGains` (reaching gain ``k3``).
+
+    ``memory`` [samples] bounds the cost of a step to ``O(memory)``. The default,
+    :data:`FOSMC_DEFAULT_MEMORY` = 20 000 (``from_env``: the env's episode length), is the full
+    20 s episode at 1 ms, i.e. the exact GL sums, because truncation changes the method: a window
+    of ``L h`` seconds turns ``I^alpha`` into a windowed integral that forgets old errors, and the
+    slow power-law (Mittag-Leffler) convergence on the full-memory surface becomes exponential.
+    Measured (time-varying scenario, paper-high gains, 20 s, ISE/IAE/IATE by the integral
+    convention of ``ffsm_gym.metrics.tracking_metrics`` on the true error; change against the full
+    memory, largest magnitude over the three joints; every change is a decrease):
+
+    ========  =====================  =====================
+    memory    default env (h, d)     ideal plant
+    samples   ISE / IAE / IATE [%]   ISE / IAE / IATE [%]
+    ========  =====================  =====================
+    500       11 / 16 / 19           9.6 / 39 / 89
+    1000      3.8 / 8.3 / 13         3.2 / 28 / 82
+    2000      2.8 / 6.4 / 12         1.7 / 25 / 79
+    5000      2.0 / 5.2 / 11         1.9 / 24 / 77
+    10000     1.8 / 2.9 / 9.7        0.85 / 11 / 42
+    ========  =====================  =====================
+
+    On the ideal plant the final ``max |e|`` is 9.4e-3 rad with the full memory and 7.9e-5 rad
+    with 2000 samples. The full memory costs about 1.4 times TD-LnSMC per episode (controller +
+    env; ``benchmarks/bench_controllers.py``).
+
+    Args:
+        nominal_model: see :class:`SlidingModeController`.
+        dt: see :class:`SlidingModeController`.
+        torque_limit: see :class:`SlidingModeController`.
+        gains: see :class:`SlidingModeController`.
+        memory: GL window length in samples (``>= episode length`` for the exact full memory).
+    """
+
+    name: ClassVar[str] = "fosmc"
+    gains_type: ClassVar[type[Gains]] = FOSMCGains
+
+    def __init__(self, nominal_model: ChainModel, dt: float, torque_limit: float | np.ndarray,
+                 gains: FOSMCGains | None = None, memory: int = FOSMC_DEFAULT_MEMORY) -> None:
+        self.memory = memory
+        super().__init__(nominal_model, dt, torque_limit, gains)
+
+    @classmethod
+    def from_env(cls, env: Any, preset: str = DEFAULT_PRESET, memory: int | None = None,
+                 **overrides: Any) -> Self:
+        """Build the controller for ``env`` from a preset and overrides (see the base class).
+
+        ``memory`` is the GL window [samples]; ``None`` takes the env's episode length
+        (``env.unwrapped.max_steps``), i.e. the exact full-memory GL sums.
+        """
+        base = env.unwrapped
+        memory = base.max_steps if memory is None else memory
+        return cls(base.nominal_model, base.dt, base.torque_limit,
+                   cls.gains_type.preset(preset, **overrides), memory=memory)  # type: ignore[arg-type]
+
+    def _make_surface(self) -> SlidingSurface:
+        g = self.gains
+        return FractionalSurface(g.k1, g.k2, g.alpha, self.dt, self.memory)
+
+    def _reaching_gain(self) -> float:
+        return self.gains.k3
+
+
+#: The controllers by name.
+CONTROLLERS: Final[dict[str, type[SlidingModeController[Any]]]] = {
+    cls.name: cls for cls in (TDLnSMC, LnSMC, LSMC, FOSMC)
+}
+
+
+def make_controller(name: str, env: Any, preset: str = DEFAULT_PRESET,
+                    **overrides: Any) -> SlidingModeController[Any]:
+    """Build the controller ``name`` (a key of :data:`CONTROLLERS`) for ``env``.
+
+    Args:
+        name: ``"tdlnsmc"``, ``"lnsmc"``, ``"lsmc"`` or ``"fosmc"``.
+        env: a ``FFSMTrack-v0`` env (wrapped or not).
+        preset: ``"paper-high"`` (table 2, default) or ``"paper-low"`` (table 4).
+        **overrides: gains to override (e.g. ``k3=2.0``); for ``"fosmc"`` also ``memory``.
+
+    Raises:
+        ValueError: for an unknown controller, preset or gain name (each message lists the valid
+            ones) or an out-of-range gain.
+    """
+    try:
+        cls = CONTROLLERS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown controller {name!r}; valid: {list(CONTROLLERS)}") from None
+    return cls.from_env(env, preset, **overrides)

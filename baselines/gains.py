@@ -1,0 +1,170 @@
+"""Gains of the four sliding-mode controllers, as frozen dataclasses with named presets.
+
+The presets are the paper's tables 2 ("high", the default) and 4 ("low"), as restated in
+``shared/MODEL.md`` section 5. Units follow from the surfaces of :mod:`baselines.surfaces` with
+angles in rad and time in s.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields, replace
+from typing import Any, ClassVar, Final, Self
+
+#: Names of the gain presets; the first is the default.
+PRESETS: Final = ("paper-high", "paper-low")
+DEFAULT_PRESET: Final = PRESETS[0]
+
+# Admissible ranges of a gain: name of the rule -> (predicate, description for the error message).
+_RULES: Final = {
+    "positive": (lambda x: x > 0.0, "must be positive"),
+    "open_unit": (lambda x: 0.0 < x < 1.0, "must lie in the open interval (0, 1)"),
+    "unit_right_open": (lambda x: 0.0 <= x < 1.0, "must lie in [0, 1)"),
+}
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Base of the gain dataclasses: validation, presets by name and checked overrides.
+
+    Every field is a finite float; ``RULES`` maps each field to its admissible range, and
+    ``PRESET_VALUES`` maps each name of :data:`PRESETS` to the field values of that preset.
+    """
+
+    RULES: ClassVar[Mapping[str, str]] = {}
+    PRESET_VALUES: ClassVar[Mapping[str, Mapping[str, float]]] = {}
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            label = f"{type(self).__name__}.{f.name}"
+            value = getattr(self, f.name)
+            if isinstance(value, bool):
+                raise ValueError(f"{label} must be a real number, got {value!r}")
+            try:
+                x = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"{label} must be a real number, got {value!r}") from None
+            if not math.isfinite(x):
+                raise ValueError(f"{label} must be finite, got {value!r}")
+            ok, message = _RULES[self.RULES[f.name]]
+            if not ok(x):
+                raise ValueError(f"{label} {message}, got {value!r}")
+            object.__setattr__(self, f.name, x)
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """Return the gain names, in field order."""
+        return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def preset(cls, name: str = DEFAULT_PRESET, **overrides: float) -> Self:
+        """Return the preset ``name`` (one of :data:`PRESETS`) with some gains overridden.
+
+        Raises:
+            ValueError: if ``name`` is not a preset (the message lists them), if an override
+                names no gain of this method (the message lists the valid ones), or if a gain
+                is out of range.
+        """
+        if name not in cls.PRESET_VALUES:
+            raise ValueError(f"unknown gain preset {name!r}; valid presets: {list(cls.PRESET_VALUES)}")
+        return cls(**cls.PRESET_VALUES[name]).replace(**overrides)
+
+    def replace(self, **overrides: float) -> Self:
+        """Return a copy with the given gains replaced (validated like the constructor).
+
+        Raises:
+            ValueError: if an override names no gain of this method (the message lists the
+                valid ones), or if a gain is out of range.
+        """
+        unknown = sorted(set(overrides) - set(self.names()))
+        if unknown:
+            raise ValueError(f"unknown gain(s) {unknown} for {type(self).__name__}; "
+                             f"valid gains: {list(self.names())}")
+        return replace(self, **overrides)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Return the gains as a ``{name: value}`` dict."""
+        return {name: getattr(self, name) for name in self.names()}
+
+
+@dataclass(frozen=True)
+class LSMCGains(Gains):
+    """Gains of the linear SMC, ``S = edot + k1 e``, reaching law ``Sdot = -k2 S``."""
+
+    k1: float  #: [1/s] slope of the linear surface (error decay rate on S = 0)
+    k2: float  #: [1/s] reaching gain
+
+    RULES: ClassVar[Mapping[str, str]] = {"k1": "positive", "k2": "positive"}
+    PRESET_VALUES: ClassVar[Mapping[str, Mapping[str, float]]] = {
+        "paper-high": {"k1": 4.84, "k2": 14.89},  # table 2
+        "paper-low": {"k1": 1.0, "k2": 1.0},  # table 4
+    }
+
+
+@dataclass(frozen=True)
+class LnSMCGains(Gains):
+    """Gains of the logarithmic SMC, ``S = beta ln(k1 |e| + 1) sgn(e) + k2 e + edot``, ``Sdot = -k3 S``.
+
+    All four must be positive: with ``beta, k1, k2 > 0`` the surface's error dynamics
+    ``edot = -beta ln(k1 |e| + 1) sgn(e) - k2 e`` are strictly decreasing in ``e`` (so ``e -> 0``
+    on ``S = 0``), and ``k3 > 0`` makes ``S`` decay.
+    """
+
+    k1: float  #: [1/rad] scale of the error inside the logarithm
+    k2: float  #: [1/s] linear part of the surface
+    k3: float  #: [1/s] reaching gain
+    beta: float  #: [rad/s] weight of the logarithmic term
+
+    RULES: ClassVar[Mapping[str, str]] = {
+        "k1": "positive", "k2": "positive", "k3": "positive", "beta": "positive"}
+    PRESET_VALUES: ClassVar[Mapping[str, Mapping[str, float]]] = {
+        "paper-high": {"k1": 12.445, "k2": 0.485, "k3": 11.165, "beta": 0.925},  # table 2
+        "paper-low": {"k1": 0.7, "k2": 0.7, "k3": 0.7, "beta": 0.925},  # table 4
+    }
+
+
+@dataclass(frozen=True)
+class TDLnSMCGains(Gains):
+    """Gains of the time-delay logarithmic SMC: the LnSMC gains plus the delay weight ``k4``.
+
+    The surface is ``S_k = S0_k + k4 S_{k-1}`` (``S0`` the LnSMC surface). This recursion is a
+    first-order filter with pole ``k4``; it is stable only for ``|k4| < 1``, where a constant
+    ``S0`` gives ``S -> S0 / (1 - k4)``. Negative weights are not the paper's, so
+    ``0 <= k4 < 1`` is required (``k4 = 0`` is plain LnSMC).
+    """
+
+    k1: float  #: [1/rad] scale of the error inside the logarithm
+    k2: float  #: [1/s] linear part of the surface
+    k3: float  #: [1/s] reaching gain
+    k4: float  #: [-] weight of the previous sample's surface value
+    beta: float  #: [rad/s] weight of the logarithmic term
+
+    RULES: ClassVar[Mapping[str, str]] = {
+        "k1": "positive", "k2": "positive", "k3": "positive", "k4": "unit_right_open",
+        "beta": "positive"}
+    PRESET_VALUES: ClassVar[Mapping[str, Mapping[str, float]]] = {
+        "paper-high": {"k1": 12.445, "k2": 0.485, "k3": 11.165, "k4": 0.86, "beta": 0.925},  # table 2
+        "paper-low": {"k1": 0.7, "k2": 0.7, "k3": 0.7, "k4": 0.6, "beta": 0.925},  # table 4
+    }
+
+
+@dataclass(frozen=True)
+class FOSMCGains(Gains):
+    """Gains of the fractional-order SMC, ``S = edot + k2 I^alpha e + k1 e``, ``Sdot = -k3 S``.
+
+    ``alpha`` is the order of the fractional integral and must lie in ``(0, 1)`` (then the
+    derivative ``D^(1 - alpha)`` in the control law has an order in ``(0, 1)`` too).
+    """
+
+    k1: float  #: [1/s] proportional part of the surface
+    k2: float  #: [1/s^(1 + alpha)] weight of the fractional integral
+    k3: float  #: [1/s] reaching gain
+    alpha: float  #: [-] order of the fractional integral
+
+    RULES: ClassVar[Mapping[str, str]] = {
+        "k1": "positive", "k2": "positive", "k3": "positive", "alpha": "open_unit"}
+    PRESET_VALUES: ClassVar[Mapping[str, Mapping[str, float]]] = {
+        "paper-high": {"k1": 4.84, "k2": 14.89, "k3": 0.3, "alpha": 0.4},  # table 2
+        "paper-low": {"k1": 1.0, "k2": 1.0, "k3": 0.11, "alpha": 0.6},  # table 4
+    }

@@ -1,0 +1,114 @@
+"""Batched-simulation benchmark: aggregate env-steps per second of the batched ``FFSMTrack-v0``.
+
+From one run, interleaved across repeats, medians reported, for N = 1, 16, 64, 256, 1024:
+
+- the natively batched env, ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``;
+- Gymnasium's ``SyncVectorEnv`` of single envs (``vectorization_mode="sync"``);
+- and, as the yardstick, MuJoCo's ``mj_step`` on the equivalent model (:mod:`ffsm_gym.mujoco_model`,
+  explicit Euler there is MuJoCo's semi-implicit ``Euler``) stepping one model at a time from Python.
+
+Goals at N = 256: batched >= 10x MuJoCo's one-at-a-time rate and >= 30x ``SyncVectorEnv``.
+
+Usage: ``python benchmarks/bench_vector.py [--seconds S] [--repeats R] [--sizes 1 16 ...]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from collections.abc import Callable
+
+import gymnasium as gym
+import numba
+import numpy as np
+
+import ffsm_gym  # noqa: F401  (registers FFSMTrack-v0)
+from ffsm_gym import mujoco_model
+from ffsm_gym.params import ChainParams
+
+
+def vector_runner(num_envs: int, mode: str) -> Callable[[int], float]:
+    """Return ``run(steps) -> seconds`` stepping ``make_vec`` with zero action."""
+    env = gym.make_vec("FFSMTrack-v0", num_envs=num_envs, vectorization_mode=mode)
+    env.reset(seed=0)
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
+
+    def run(steps: int) -> float:
+        start = time.perf_counter()
+        for _ in range(steps):
+            env.step(action)
+        return time.perf_counter() - start
+
+    return run
+
+
+def mujoco_runner() -> Callable[[int], float]:
+    """Return ``run(steps) -> seconds`` calling ``mujoco.mj_step`` (Euler, 1 ms, zero torque) on one model."""
+    import mujoco
+
+    model, data = mujoco_model.load_model(ChainParams(), 0.001, "euler")
+    mujoco_model.set_reduced_state(model, data, np.array([0.8, 0.5, 0.5]), np.array([0.3, -0.5, 0.8]))
+
+    def run(steps: int) -> float:
+        step = mujoco.mj_step
+        start = time.perf_counter()
+        for _ in range(steps):
+            step(model, data)
+        return time.perf_counter() - start
+
+    return run
+
+
+def measure(runners: dict[str, tuple[Callable[[int], float], int]], seconds: float,
+            repeats: int) -> dict[str, list[float]]:
+    """Env-steps per second of each runner, ``repeats`` times, in rotating order."""
+    plan = {}
+    for name, (run, width) in runners.items():
+        run(5)  # warm up (compilation, caches)
+        per_call = run(20) / 20
+        plan[name] = max(5, int(seconds / max(per_call, 1e-9)))
+    rates: dict[str, list[float]] = {name: [] for name in runners}
+    names = list(runners)
+    for r in range(repeats):
+        for name in names[r % len(names):] + names[:r % len(names)]:
+            run, width = runners[name]
+            rates[name].append(plan[name] * width / run(plan[name]))
+    return rates
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=0.5, help="time per measurement (default 0.5 s)")
+    parser.add_argument("--repeats", type=int, default=5, help="interleaved repeats (default 5)")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 64, 256, 1024])
+    args = parser.parse_args()
+    if args.seconds <= 0 or args.repeats < 1 or min(args.sizes) < 1:
+        parser.error("--seconds, --repeats and --sizes must be positive")
+
+    runners: dict[str, tuple[Callable[[int], float], int]] = {"mujoco mj_step (one model)": (mujoco_runner(), 1)}
+    for n in args.sizes:
+        runners[f"batched N={n}"] = (vector_runner(n, "vector_entry_point"), n)
+        runners[f"SyncVectorEnv N={n}"] = (vector_runner(n, "sync"), n)
+    rates = measure(runners, args.seconds, args.repeats)
+    med = {name: statistics.median(v) for name, v in rates.items()}
+    mj = med["mujoco mj_step (one model)"]
+
+    print(f"{args.repeats} interleaved repeats of ~{args.seconds} s each; numba threads: "
+          f"{numba.get_num_threads()} ({numba.threading_layer()}); gymnasium {gym.__version__}")
+    print(f"MuJoCo mj_step, one model at a time: {mj:,.0f} steps/s\n")
+    header = (f"{'N':>6} {'batched env-steps/s':>20} {'SyncVectorEnv':>15} {'batched/Sync':>13} "
+              f"{'batched/MuJoCo':>15}")
+    print(header)
+    print("-" * len(header))
+    for n in args.sizes:
+        b, s = med[f"batched N={n}"], med[f"SyncVectorEnv N={n}"]
+        print(f"{n:>6} {b:>20,.0f} {s:>15,.0f} {b / s:>13.1f} {b / mj:>15.1f}")
+    if 256 in args.sizes:
+        b, s = med["batched N=256"], med["SyncVectorEnv N=256"]
+        print(f"\ngoal at N=256: batched/MuJoCo {b / mj:.1f} (>= 10: {'holds' if b / mj >= 10 else 'FAILS'}), "
+              f"batched/Sync {b / s:.1f} (>= 30: {'holds' if b / s >= 30 else 'FAILS'})")
+
+
+if __name__ == "__main__":
+    main()
