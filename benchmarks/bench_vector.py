@@ -64,7 +64,7 @@ def measure(runners: dict[str, tuple[Callable[[int], float], int]], seconds: flo
             repeats: int) -> dict[str, list[float]]:
     """Env-steps per second of each runner, ``repeats`` times, in rotating order."""
     plan = {}
-    for name, (run, width) in runners.items():
+    for name, (run, _) in runners.items():
         run(5)  # warm up (compilation, caches)
         per_call = run(20) / 20
         plan[name] = max(5, int(seconds / max(per_call, 1e-9)))
@@ -86,7 +86,8 @@ def main() -> None:
     if args.seconds <= 0 or args.repeats < 1 or min(args.sizes) < 1:
         parser.error("--seconds, --repeats and --sizes must be positive")
 
-    runners: dict[str, tuple[Callable[[int], float], int]] = {"mujoco mj_step (one model)": (mujoco_runner(), 1)}
+    runners: dict[str, tuple[Callable[[int], float], int]] = {
+        "mujoco mj_step (one model)": (mujoco_runner(), 1)}
     for n in args.sizes:
         runners[f"batched N={n}"] = (vector_runner(n, "vector_entry_point"), n)
         runners[f"SyncVectorEnv N={n}"] = (vector_runner(n, "sync"), n)
@@ -106,8 +107,9 @@ def main() -> None:
         print(f"{n:>6} {b:>20,.0f} {s:>15,.0f} {b / s:>13.1f} {b / mj:>15.1f}")
     if 256 in args.sizes:
         b, s = med["batched N=256"], med["SyncVectorEnv N=256"]
-        print(f"\ngoal at N=256: batched/MuJoCo {b / mj:.1f} (>= 10: {'holds' if b / mj >= 10 else 'FAILS'}), "
-              f"batched/Sync {b / s:.1f} (>= 30: {'holds' if b / s >= 30 else 'FAILS'})")
+        verdict = {True: "holds", False: "FAILS"}
+        print(f"\ngoal at N=256: batched/MuJoCo {b / mj:.1f} (>= 10: {verdict[b / mj >= 10]}), "
+              f"batched/Sync {b / s:.1f} (>= 30: {verdict[b / s >= 30]})")
 
 
 if __name__ == "__main__":
