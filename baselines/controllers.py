@@ -124,6 +124,8 @@ class SlidingModeController(ABC, Generic[G]):
         self.surface = self._make_surface()
         self.k_reach = self._reaching_gain()
         self._model_tiles: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        #: The sliding variable ``S`` [rad/s] of the last :meth:`predict`, ``(B, n)`` (``None`` before).
+        self.last_surface: np.ndarray | None = None
 
     @abstractmethod
     def _make_surface(self) -> SlidingSurface:
@@ -190,6 +192,7 @@ class SlidingModeController(ABC, Generic[G]):
             if mask.any():
                 self.surface.reset(mask)
         s, a_eq = self.surface.evaluate(o.q - o.qr, o.qdot - o.qr_dot)
+        self.last_surface = s
         coupling, inertia = self._tiles(nb)
         action = computed_torque_action(coupling, inertia, o.q, o.qdot, o.qr_ddot, a_eq, s,
                                         self.k_reach, self.torque_limit)

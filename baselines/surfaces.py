@@ -22,6 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from baselines.fractional import ShortMemoryGL
+from ffsm_gym.dynamics import jit
 
 
 class SurfaceValue(NamedTuple):
@@ -37,6 +38,8 @@ class SlidingSurface(ABC):
     @abstractmethod
     def evaluate(self, e: np.ndarray, edot: np.ndarray) -> SurfaceValue:
         """Return ``S`` and ``a_eq`` at the current sample and advance the memory by one sample.
+
+        The returned arrays may be kept as the surface's memory: treat them as read-only.
 
         Args:
             e: angle errors ``q - qr`` [rad], ``(B, n)``.
@@ -73,10 +76,21 @@ class LogarithmicSurface(SlidingSurface):
 
     def evaluate(self, e: np.ndarray, edot: np.ndarray) -> SurfaceValue:
         """Return the logarithmic ``S`` and ``a_eq = (beta k1 / (k1 |e| + 1) + k2) edot``."""
-        scaled = self.k1 * np.abs(e)
-        s = self.beta * np.copysign(np.log1p(scaled), e) + self.k2 * e + edot
-        a_eq = (self.beta * self.k1 / (scaled + 1.0) + self.k2) * edot
-        return SurfaceValue(s, a_eq)
+        return SurfaceValue(*_logarithmic(np.asarray(e, dtype=np.float64), np.asarray(edot, dtype=np.float64),
+                                          self.beta, self.k1, self.k2))
+
+
+@jit
+def _logarithmic(e, edot, beta, k1, k2):
+    """``S`` and ``a_eq`` of :class:`LogarithmicSurface`, element by element (compiled: one pass)."""
+    s = np.empty(e.shape)
+    a_eq = np.empty(e.shape)
+    for i in range(e.shape[0]):
+        for j in range(e.shape[1]):
+            scaled = k1 * abs(e[i, j])
+            s[i, j] = beta * np.copysign(np.log1p(scaled), e[i, j]) + k2 * e[i, j] + edot[i, j]
+            a_eq[i, j] = (beta * k1 / (scaled + 1.0) + k2) * edot[i, j]
+    return s, a_eq
 
 
 class TimeDelaySurface(SlidingSurface):
@@ -97,15 +111,14 @@ class TimeDelaySurface(SlidingSurface):
         Raises:
             ValueError: if the batch shape differs from the stored ``S_{k-1}``'s.
         """
-        s0, a_eq = self.inner.evaluate(e, edot)
-        if self._previous is None:
-            s = s0.copy()
-        elif self._previous.shape != s0.shape:
-            raise ValueError(f"batch shape {s0.shape} differs from the stored surface's "
-                             f"{self._previous.shape}; reset() before changing the batch size")
-        else:
-            s = s0 + self.k4 * self._previous
-        self._previous = s.copy()  # private: callers may modify what they get
+        s, a_eq = self.inner.evaluate(e, edot)  # s is a fresh array: update it in place
+        previous = self._previous
+        if previous is not None:
+            if previous.shape != s.shape:
+                raise ValueError(f"batch shape {s.shape} differs from the stored surface's "
+                                 f"{previous.shape}; reset() before changing the batch size")
+            s += self.k4 * previous
+        self._previous = s  # kept as S_{k-1}: callers must not modify the returned S
         return SurfaceValue(s, a_eq)
 
     def reset(self, mask: np.ndarray | None = None) -> None:

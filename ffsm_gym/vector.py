@@ -24,6 +24,7 @@ from ffsm_gym.task import (
     observe,
     record_size,
     record_slices,
+    task_step,
     task_step_parallel,
 )
 
@@ -72,8 +73,10 @@ class FFSMTrackVectorEnv(VectorEnv):
                 raise ValueError(f"max_episode_steps must be a positive integer, got {max_episode_steps!r}")
             steps = min(steps, int(max_episode_steps))
         self.max_steps = steps
+        #: What the controllers may use, as on the single env: nominal model, step [s], saturation [N m].
         self.nominal_model = self.template.nominal_model
         self.dt = self.template.dt
+        self.torque_limit = self.template.torque_limit
         self.single_observation_space = self.template.observation_space
         self.single_action_space = self.template.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -81,10 +84,10 @@ class FFSMTrackVectorEnv(VectorEnv):
         n, b = self.template.chain.n_dof, self.num_envs
         self._n = n
         self._plant = dynamics.stack_plants([self.template._plant] * b)
-        #: Chunks of the batch for the multi-core kernel (one chunk for a small batch; its code is
-        #: faster than the single-threaded kernel's even on one core: numba compiles parallel loop
-        #: bodies with non-aliasing arrays).
-        self._n_chunks = 4 * numba.get_num_threads() if b >= PARALLEL_MIN_BATCH else 1
+        #: Chunks of the batch for the multi-core kernel, or 0 for the single-threaded kernel: below
+        #: PARALLEL_MIN_BATCH the thread start-up (and, on a loaded machine, spinning threads) costs
+        #: more than the physics.
+        self._n_chunks = 4 * numba.get_num_threads() if b >= PARALLEL_MIN_BATCH else 0
         self._same_step = mode == AutoresetMode.SAME_STEP
         self._zero_noise = np.zeros((b, 2, n))
         self._record_width = record_size(n)
@@ -113,7 +116,7 @@ class FFSMTrackVectorEnv(VectorEnv):
         qdot0 = as_vector("options['qdot']", options.get("qdot", self.template.scenario.qdot0), self._n)
         idx = np.flatnonzero(mask)
         for i in idx:
-            if seeds[i] is not None or seed is None:
+            if seeds[i] is not None:  # as Env.reset: without a seed the RNG carries on
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
         self._reset_envs(idx, q0, qdot0)
         return self._obs, {"q": self._q.copy(), "qdot": self._qdot.copy(), "t": self._k * self.dt}
@@ -175,7 +178,8 @@ class FFSMTrackVectorEnv(VectorEnv):
         tpl = self.template
         args = (*self._plant, tpl._ref, tpl._table, tpl._constants, self._q, self._qdot, a, self._k, self.dt,
                 tpl._method, noise, record, obs, saturated)
-        if not task_step_parallel(*args, self._n_chunks):
+        ok = task_step_parallel(*args, self._n_chunks) if self._n_chunks else task_step(*args)
+        if not ok:
             i = int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])
             raise ValueError(f"actions must be finite, got {a[i]} for sub-environment {i}")
         cols = self._cols

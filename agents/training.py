@@ -1,0 +1,245 @@
+"""PPO training of the residual agent: settings, environments, callbacks, interruption and resume.
+
+``train.py`` is the command line; everything it does is :func:`train` with a :class:`TrainSettings`.
+Hyperparameters come from a YAML file in rl-zoo3's layout (``hyperparams/ppo.yml``: one top-level
+key per env id, PPO keyword arguments below it, ``policy_kwargs`` as a Python ``dict(...)`` string,
+``normalize`` as a dict string, ``env_kwargs`` for the residual interface).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+import yaml
+
+from agents.policy import read_config, save_agent
+from agents.residual import ResidualConfig
+from ffsm_gym.randomization import Randomization
+
+#: The hyperparameter file's key for this task.
+ENV_ID: Final = "FFSMResidual-v0"
+DEFAULT_HYPERPARAMS: Final = Path(__file__).resolve().parents[1] / "hyperparams" / "ppo.yml"
+#: PPO keyword arguments taken from the hyperparameter file.
+PPO_KEYS: Final = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef",
+                   "vf_coef", "max_grad_norm", "learning_rate", "target_kl")
+#: Keys of the file that are not PPO keyword arguments.
+META_KEYS: Final = ("n_envs", "n_timesteps", "policy", "policy_kwargs", "normalize", "env_kwargs")
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """What one training run does (the command-line options of ``train.py``)."""
+
+    out: Path = Path("runs")  #: run directory parent; the run goes to ``out/<run name>``
+    hyperparams: Path = DEFAULT_HYPERPARAMS  #: rl-zoo3 style YAML file
+    timesteps: int | None = None  #: total agent steps (default: the file's ``n_timesteps``)
+    seed: int = 0  #: seeds PPO, torch and every environment
+    n_envs: int | None = None  #: parallel plants (default: the file's ``n_envs``)
+    resume: Path | None = None  #: a checkpoint directory to continue from
+    eval_freq: int = 25_000  #: [agent steps, all envs] between evaluations on the nominal case
+    checkpoint_freq: int = 50_000  #: [agent steps, all envs] between checkpoints
+    run_name: str | None = None  #: default ``residual_ppo_s<seed>_<UTC time>``
+    progress_bar: bool = True  #: show SB3's progress bar
+    extra: dict[str, Any] = field(default_factory=dict)  #: overrides of hyperparameter keys
+
+
+def load_hyperparams(path: Path, env_id: str = ENV_ID) -> dict[str, Any]:
+    """Read the ``env_id`` section of an rl-zoo3 style hyperparameter file.
+
+    Raises:
+        FileNotFoundError: if the file does not exist.
+        ValueError: naming the file and key if the section is missing or a key is unknown.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"hyperparameter file {path} does not exist")
+    with open(path) as f:
+        doc = yaml.safe_load(f)
+    if not isinstance(doc, dict) or env_id not in doc:
+        raise ValueError(f"{path} has no section {env_id!r}")
+    params = dict(doc[env_id])
+    unknown = set(params) - set(PPO_KEYS) - set(META_KEYS)
+    if unknown:
+        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)} in {env_id}; valid: "
+                         f"{sorted(PPO_KEYS + META_KEYS)}")
+    for key in ("policy_kwargs", "normalize"):
+        if isinstance(params.get(key), str):
+            params[key] = _parse_dict(path, key, params[key])
+    return params
+
+
+def _parse_dict(path: Path, key: str, text: str) -> dict[str, Any]:
+    """Evaluate rl-zoo3's ``dict(...)`` / ``{...}`` strings with nothing but ``dict`` in scope."""
+    try:
+        value = eval(text, {"__builtins__": {}}, {"dict": dict, "True": True, "False": False})  # noqa: S307
+    except Exception as exc:
+        raise ValueError(f"{path}: {key} is not a dict expression: {text!r} ({exc})") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"{path}: {key} must be a dict, got {text!r}")
+    return value
+
+
+def _run_config(settings: TrainSettings, params: dict[str, Any]) -> dict[str, Any]:
+    """The JSON-serializable record of everything that defines the run."""
+    env_kwargs = dict(params.get("env_kwargs") or {})
+    randomize = env_kwargs.pop("randomize", True)
+    residual = ResidualConfig(**env_kwargs)
+    import stable_baselines3
+    import torch
+
+    return {
+        "residual": dataclasses.asdict(residual),
+        "randomization": dataclasses.asdict(Randomization()) if randomize else None,
+        "ppo": {k: params[k] for k in PPO_KEYS if k in params},
+        "policy": params.get("policy", "MlpPolicy"),
+        "policy_kwargs": params.get("policy_kwargs", {}),
+        "normalize": params.get("normalize", {"norm_obs": True, "norm_reward": True}),
+        "n_envs": settings.n_envs or int(params.get("n_envs", 16)),
+        "timesteps": int(settings.timesteps or float(params.get("n_timesteps", 1e6))),
+        "seed": settings.seed,
+        "hyperparams_file": str(settings.hyperparams),
+        "versions": {"python": platform.python_version(), "torch": torch.__version__,
+                     "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__},
+    }
+
+
+def make_envs(config: dict[str, Any], seed: int) -> tuple[Any, Any]:
+    """Training env (randomized, normalized) and evaluation env (the paper's nominal case)."""
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from agents.vec_env import ResidualVecEnv
+
+    residual = ResidualConfig(**config["residual"])
+    rand = config["randomization"]
+    train_env = ResidualVecEnv(config["n_envs"], residual,
+                               randomization=None if rand is None else Randomization(**rand))
+    train_env.seed(seed)
+    norm = config["normalize"]
+    train_env = VecNormalize(VecMonitor(train_env), gamma=config["ppo"].get("gamma", 0.99), **norm)
+    eval_env = ResidualVecEnv(1, residual)  # nominal: the paper's disturbance and unknown dynamics
+    eval_env.seed(seed + 10_000)
+    eval_env = VecNormalize(VecMonitor(eval_env), training=False, norm_reward=False,
+                            norm_obs=norm.get("norm_obs", True))
+    return train_env, eval_env
+
+
+def _callbacks(run_dir: Path, config: dict[str, Any], train_env: Any, eval_env: Any,
+               settings: TrainSettings) -> list[Any]:
+    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+
+    class SaveAgent(BaseCallback):
+        """Save the agent directory (model + normalization + config) to ``target``."""
+
+        def __init__(self, target: Path) -> None:
+            super().__init__()
+            self.target = target
+
+        def _on_step(self) -> bool:
+            save_agent(self.target, self.model, train_env, {**config, "num_timesteps": self.num_timesteps})
+            return True
+
+    class Checkpoints(BaseCallback):
+        """Every ``every`` agent steps, an agent directory under ``checkpoints/`` (the last 3 kept)."""
+
+        def __init__(self, every: int) -> None:
+            super().__init__()
+            self.every, self.next = every, every
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next:
+                self.next += self.every
+                save_agent(run_dir / "checkpoints" / f"step_{self.num_timesteps:09d}", self.model, train_env,
+                           {**config, "num_timesteps": self.num_timesteps})
+                for old in sorted((run_dir / "checkpoints").glob("step_*"))[:-3]:
+                    shutil.rmtree(old, ignore_errors=True)
+            return True
+
+    n_envs = config["n_envs"]
+    evaluation = EvalCallback(eval_env, n_eval_episodes=1, eval_freq=max(1, settings.eval_freq // n_envs),
+                              log_path=str(run_dir / "eval"), deterministic=True, verbose=0,
+                              callback_on_new_best=SaveAgent(run_dir / "best"))
+    return [evaluation, Checkpoints(settings.checkpoint_freq)]
+
+
+def train(settings: TrainSettings) -> Path:
+    """Train (or resume) the residual agent; return the run directory.
+
+    The run directory holds ``best/`` (best on the nominal case), ``final/``, ``checkpoints/``,
+    ``eval/evaluations.npz`` (the learning curve), ``tb/`` (TensorBoard) and ``train_time.json``.
+    Ctrl-C saves ``checkpoints/interrupted`` before exiting.
+
+    Raises:
+        FileNotFoundError: if the hyperparameter file or the resume checkpoint is missing.
+        ValueError: for a bad hyperparameter file, checkpoint or setting.
+    """
+    import torch
+    from stable_baselines3 import PPO
+
+    if settings.seed < 0:
+        raise ValueError(f"seed must be non-negative, got {settings.seed}")
+    if settings.resume is not None:
+        config = read_config(settings.resume)
+        done = int(config.get("num_timesteps", 0))
+        if settings.timesteps is not None:
+            config["timesteps"] = int(settings.timesteps)
+    else:
+        params = load_hyperparams(settings.hyperparams)
+        params.update(settings.extra)
+        config = _run_config(settings, params)
+        done = 0
+    for key in ("n_envs", "timesteps"):
+        if config[key] < 1:
+            raise ValueError(f"{key} must be positive, got {config[key]}")
+    seed = config["seed"]
+    name = settings.run_name or f"residual_ppo_s{seed}_{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}"
+    resume = None if settings.resume is None else Path(settings.resume)
+    in_run = resume is not None and resume.parent.name == "checkpoints"
+    run_dir = resume.parent.parent if in_run else settings.out / name
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+    torch.set_num_threads(1)  # small MLPs: threads cost more than they give on 2 cores
+    train_env, eval_env = make_envs(config, seed + done)
+    if settings.resume is not None:
+        import pickle
+
+        with open(Path(settings.resume) / "vecnormalize.pkl", "rb") as f:
+            stats = pickle.load(f)
+        train_env.obs_rms, train_env.ret_rms = stats.obs_rms, stats.ret_rms
+        model = PPO.load(Path(settings.resume) / "model.zip", env=train_env, device="cpu",
+                         tensorboard_log=str(run_dir / "tb"))
+    else:
+        model = PPO(config["policy"], train_env, seed=seed, device="cpu", verbose=0,
+                    tensorboard_log=str(run_dir / "tb"), policy_kwargs=config["policy_kwargs"],
+                    **config["ppo"])
+        # Before training the agent is TD-LnSMC: a zero action head gives a zero mean residual.
+        torch.nn.init.zeros_(model.policy.action_net.weight)
+        torch.nn.init.zeros_(model.policy.action_net.bias)
+    remaining = config["timesteps"] - model.num_timesteps
+    start = time.perf_counter()
+    try:
+        if remaining > 0:
+            model.learn(remaining, callback=_callbacks(run_dir, config, train_env, eval_env, settings),
+                        progress_bar=settings.progress_bar, reset_num_timesteps=settings.resume is None,
+                        tb_log_name="ppo")
+    except KeyboardInterrupt:
+        target = save_agent(run_dir / "checkpoints" / "interrupted", model, train_env,
+                            {**config, "num_timesteps": model.num_timesteps})
+        print(f"\ninterrupted at {model.num_timesteps} steps; resume with: python train.py --resume {target}",
+              file=sys.stderr)
+        raise
+    elapsed = time.perf_counter() - start
+    save_agent(run_dir / "final", model, train_env, {**config, "num_timesteps": model.num_timesteps})
+    (run_dir / "train_time.json").write_text(json.dumps(
+        {"seconds": elapsed, "timesteps": model.num_timesteps, "resumed_from": done,
+         "steps_per_second": (model.num_timesteps - done) / max(elapsed, 1e-9),
+         "machine": f"{platform.machine()}, {__import__('os').cpu_count()} cores"}, indent=2) + "\n")
+    return run_dir
