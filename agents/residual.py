@@ -29,16 +29,17 @@ Reward of one agent step (``K = period`` physics steps; each term <= 0):
 
 .. math::
 
-    r = -\frac{1}{K} \sum_{k=1}^{K} \Big( w_{sq} \frac{|e_k|^2}{s_{sq}^2}
-                                          + w_{abs} \frac{|e_k|_1}{s_{abs}} \Big) - w_{res} |a|^2,
+    r = -\frac{1}{K} \sum_{k=1}^{K} \sum_j \Big( w_{sq} \frac{e_{k,j}^2}{s_{sq,j}^2}
+                                          + w_{abs} \frac{|e_{k,j}|}{s_{abs,j}} \Big) - w_{res} |a|^2,
 
-with ``s_sq = sq_scale`` (0.1 rad) and ``s_abs = abs_scale`` (0.01 rad), so that the initial
+with per-joint scales ``s_sq = sq_scale`` ((0.02, 0.1, 0.1) rad) and ``s_abs = abs_scale``
+((0.002, 0.01, 0.01) rad; the base attitude's errors are smaller, so weighted more), so that the initial
 transient (errors near 1 rad that the residual can hardly change) does not drown the steady-state
 error the IAE and IATE measure; the true (noise-free) error after each physics step (true ``q`` of
 ``info`` against the observation's reference, exact up to its float32 rounding). The first term
-summed over an episode is ``w_sq`` times the ISE summed over the joints divided by
-``s_sq^2 K dt``; the second the IAE likewise: the reward is the tracking metrics' integrand plus a
-small residual-effort term.
+summed over an episode is ``w_sq`` times a weighted sum of the joints' ISE divided by ``K dt``; the
+second the IAE likewise: the reward is the tracking metrics' integrand plus a small
+residual-effort term.
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ from baselines.controllers import TDLnSMC
 from baselines.gains import DEFAULT_PRESET
 from ffsm_gym.dynamics import jit
 from ffsm_gym.env import FFSMTrackEnv
-from ffsm_gym.params import check_nonnegative, check_positive
+from ffsm_gym.params import as_vector, check_nonnegative, check_positive
 from ffsm_gym.task import split_observation
 
 #: Reward term names in ``info``.
@@ -72,8 +73,11 @@ class ResidualConfig:
     error_scale: float = 0.02  #: [rad] scale of angle errors in the observation
     rate_scale: float = 0.2  #: [rad/s] scale of rate errors in the observation
     surface_scale: float = 0.2  #: [rad/s] scale of the sliding variable in the observation
-    sq_scale: float = 0.1  #: [rad] error scale of the squared-error reward term
-    abs_scale: float = 0.01  #: [rad] error scale of the absolute-error reward term
+    #: [rad] per-joint error scales of the squared-error reward term (a float: every joint)
+    sq_scale: float | tuple[float, ...] = (0.02, 0.1, 0.1)
+    #: [rad] per-joint error scales of the absolute-error reward term; the base attitude's is smaller
+    #: because its errors are (TD-LnSMC: mean |e0| about 2 mrad against 6-10 mrad on the joints)
+    abs_scale: float | tuple[float, ...] = (0.002, 0.01, 0.01)
     w_sq: float = 1.0  #: [-] weight of the squared-error term
     w_abs: float = 1.0  #: [-] weight of the absolute-error term
     w_residual: float = 0.01  #: [-] weight of the residual effort ``|a|^2``
@@ -81,8 +85,15 @@ class ResidualConfig:
     def __post_init__(self) -> None:
         if isinstance(self.period, bool) or not isinstance(self.period, int | np.integer) or self.period < 1:
             raise ValueError(f"period must be a positive whole number of physics steps, got {self.period!r}")
-        for name in ("residual_limit", "error_scale", "rate_scale", "surface_scale", "sq_scale", "abs_scale"):
+        for name in ("residual_limit", "error_scale", "rate_scale", "surface_scale"):
             object.__setattr__(self, name, check_positive(name, getattr(self, name)))
+        for name in ("sq_scale", "abs_scale"):
+            value = getattr(self, name)
+            if isinstance(value, list | tuple):
+                value = tuple(check_positive(f"{name}[{i}]", v) for i, v in enumerate(value))
+            else:
+                value = check_positive(name, value)
+            object.__setattr__(self, name, value)
         for name in ("w_sq", "w_abs", "w_residual"):
             object.__setattr__(self, name, check_nonnegative(name, getattr(self, name)))
 
@@ -129,6 +140,8 @@ class ResidualCore:
         self.n = controller.n_dof
         self.torque_limit = np.asarray(torque_limit, dtype=np.float64)
         self._residual_scale = config.residual_limit / self.torque_limit  # action -> normalized torque
+        self._inv_sq = 1.0 / np.array(as_vector("sq_scale", config.sq_scale, self.n)) ** 2
+        self._inv_abs = 1.0 / np.array(as_vector("abs_scale", config.abs_scale, self.n))
         self.memory: _Memory | None = None
 
     def begin(self, obs: np.ndarray, start: np.ndarray) -> None:
@@ -190,7 +203,7 @@ class ResidualCore:
                 base = self.controller.predict(last_obs)[0]
             new_obs, term, trunc, info = step(base + residual)
             # the true error against the reference, accumulated while each episode lasts
-            _accumulate(info["q"], new_obs, finished, sq, ab, last_obs)
+            _accumulate(info["q"], new_obs, finished, self._inv_sq, self._inv_abs, sq, ab, last_obs)
             ended = (term | trunc) & ~finished
             if ended.any():
                 terminated |= term & ended
@@ -200,8 +213,7 @@ class ResidualCore:
                     break
         base_tau = np.asarray(base, dtype=np.float64) * self.torque_limit
         mem.residual = a
-        terms = {REWARD_TERMS[0]: -cfg.w_sq * sq / (cfg.period * cfg.sq_scale ** 2),
-                 REWARD_TERMS[1]: -cfg.w_abs * ab / (cfg.period * cfg.abs_scale),
+        terms = {REWARD_TERMS[0]: -cfg.w_sq * sq / cfg.period, REWARD_TERMS[1]: -cfg.w_abs * ab / cfg.period,
                  REWARD_TERMS[2]: -cfg.w_residual * (a * a).sum(axis=1)}
         reward = terms[REWARD_TERMS[0]] + terms[REWARD_TERMS[1]] + terms[REWARD_TERMS[2]]
         return PeriodResult(last_obs, reward, terminated, truncated, terms, base_tau,
@@ -209,16 +221,16 @@ class ResidualCore:
 
 
 @jit
-def _accumulate(q, obs, finished, sq, ab, last_obs):
-    """Add ``|e|^2`` and ``|e|_1`` (``e = q - qr`` [rad]) and copy ``obs``, for the unfinished rows."""
+def _accumulate(q, obs, finished, inv_sq, inv_abs, sq, ab, last_obs):
+    """For unfinished rows: add the weighted ``e^2`` and ``|e|`` (``e = q - qr``) and copy ``obs``."""
     n = q.shape[1]
     for i in range(q.shape[0]):
         if finished[i]:
             continue
         for j in range(n):
             e = q[i, j] - obs[i, 2 * n + j]
-            sq[i] += e * e
-            ab[i] += abs(e)
+            sq[i] += e * e * inv_sq[j]
+            ab[i] += abs(e) * inv_abs[j]
         for j in range(obs.shape[1]):
             last_obs[i, j] = obs[i, j]
 
