@@ -26,7 +26,6 @@ from baselines.gains import (
     LSMCGains,
     TDLnSMCGains,
 )
-from baselines.rollout import Episode, Predictor, rollout
 from baselines.surfaces import (
     FractionalSurface,
     LinearSurface,
@@ -43,7 +42,6 @@ __all__ = [
     "FOSMC_DEFAULT_MEMORY",
     "LSMC",
     "PRESETS",
-    "Episode",
     "FOSMCGains",
     "FractionalSurface",
     "Gains",
@@ -52,7 +50,6 @@ __all__ = [
     "LnSMC",
     "LnSMCGains",
     "LogarithmicSurface",
-    "Predictor",
     "ShortMemoryGL",
     "SlidingModeController",
     "SlidingSurface",
@@ -64,5 +61,4 @@ __all__ = [
     "gl_apply",
     "gl_weights",
     "make_controller",
-    "rollout",
 ]

@@ -29,8 +29,8 @@ from baselines.controllers import (
     make_controller,
 )
 from baselines.gains import PRESETS, FOSMCGains, LnSMCGains, LSMCGains, TDLnSMCGains
-from baselines.rollout import rollout
 from baselines.surfaces import LogarithmicSurface, TimeDelaySurface
+from ffsm_gym.evaluation import run_episodes
 
 N = 3
 DT = 1e-3
@@ -338,11 +338,17 @@ FINAL_BOUND = {  # [rad] on max_j |e_j(20 s)|; measured values in the module doc
 }
 
 
+def rollout(name, env_kwargs, **overrides):
+    """One recorded 20 s episode of controller ``name`` (the project's one recorder)."""
+    result = run_episodes(lambda venv: make_controller(name, venv, **overrides), env_kwargs, 1, seed=0,
+                          progress=False)
+    return result.trajectories[0]
+
+
 @pytest.mark.parametrize("scenario", ["time-varying", "constant"])
 @pytest.mark.parametrize("name", list(CONTROLLERS))
 def test_stabilizes_the_ideal_plant(scenario, name):
-    env = gym.make("FFSMTrack-v0", scenario=scenario, unknown_dynamics=None, disturbance=None)
-    episode = rollout(make_controller(name, env), env)
+    episode = rollout(name, {"scenario": scenario, "unknown_dynamics": None, "disturbance": None})
     assert not episode.diverged
     assert len(episode.t) == 20_001 and episode.t[-1] == pytest.approx(20.0)
     assert np.isfinite(episode.error).all()
@@ -354,6 +360,6 @@ def test_stabilizes_the_ideal_plant(scenario, name):
 
 def test_short_gl_window_forgets_and_converges_fast():
     """A 2 s GL window turns FOSMC's power-law tail into fast convergence (measured 1.0e-7 rad)."""
-    env = gym.make("FFSMTrack-v0", scenario="constant", unknown_dynamics=None, disturbance=None)
-    episode = rollout(make_controller("fosmc", env, memory=2000), env)
+    episode = rollout("fosmc", {"scenario": "constant", "unknown_dynamics": None, "disturbance": None},
+                      memory=2000)
     assert np.abs(episode.error[-1]).max() < 1e-5

@@ -1,0 +1,115 @@
+"""Evaluate the sliding-mode controllers and the residual PPO agent on FFSMTrack-v0.
+
+A thin CLI: the work lives in :func:`ffsm_gym.evaluation.run_evaluation` and
+:func:`ffsm_gym.study.run_paper_study`.
+
+Examples::
+
+    python evaluate.py --policy all                  # the four controllers (+ residual-ppo if trained)
+    python evaluate.py --episodes 1000               # TD-LnSMC, 1000 episodes, batched
+    python evaluate.py --study paper --out reports/paper   # regenerate the paper study report
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from ffsm_gym.evaluation import (
+    DEFAULT_THREADS,
+    EVAL_SCENARIOS,
+    GAIN_PRESETS,
+    POLICIES,
+    EvaluateOptions,
+    run_evaluation,
+)
+from ffsm_gym.metrics import CONVENTIONS
+
+EPILOG = """\
+the paper study (MODEL.md sections 4-6; about a minute):
+  python evaluate.py --study paper [--out reports/paper]
+regenerates reports/paper/ (README.md report, figures, metrics.csv). Only --out and --seed apply.
+
+outputs: without --out, results go to runs/evaluate/<scenario>__<policy>__s<seed>__<time>/
+(metrics.csv, trajectories.npz, figures).
+"""
+
+
+def positive_int(text: str) -> int:
+    """Parse a positive integer (an argparse ``type``)."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the argument parser of ``evaluate.py``."""
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=EPILOG,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--policy", default="tdlnsmc", choices=[*POLICIES, "all"],
+                   help="policy to evaluate; 'all' = the four controllers, plus residual-ppo if its "
+                        "model file exists (default: tdlnsmc)")
+    p.add_argument("--scenario", default="time-varying", choices=list(EVAL_SCENARIOS),
+                   help="evaluation case (default: time-varying): " + "; ".join(
+                       f"{k}: {v.label}" for k, v in EVAL_SCENARIOS.items()))
+    p.add_argument("--gains", default=None, choices=list(GAIN_PRESETS),
+                   help="gain preset overriding the scenario's (table 2 = paper-high, table 4 = paper-low)")
+    p.add_argument("--episodes", type=positive_int, default=1,
+                   help="episodes per policy, seeded seed + j (default: 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of episode 0 (default: 0)")
+    p.add_argument("--convention", default="integral", choices=list(CONVENTIONS),
+                   help="convention of the printed table: integral (rad^2 s, rad s, rad s^2) or paper "
+                        "(sums over the 1 ms samples) (default: integral)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="episode length in s (default: the env's 20 s)")
+    p.add_argument("--out", type=Path, default=None, help="output directory (written atomically)")
+    p.add_argument("--no-plots", action="store_true", help="do not write figures")
+    p.add_argument("--model", type=Path, default=None,
+                   help="residual-ppo model (default: models/residual_ppo of the repository)")
+    p.add_argument("--batch-size", type=positive_int, default=256,
+                   help="most episodes stepped together (default: 256)")
+    p.add_argument("--threads", type=positive_int, default=DEFAULT_THREADS,
+                   help=f"numba threads of the batched env (default: {DEFAULT_THREADS}; more only help "
+                        "on an otherwise idle machine with large batches)")
+    p.add_argument("--study", choices=["paper"], default=None,
+                   help="run the paper study instead (see below)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse ``argv``, run the evaluation or the study, print the result."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    start = time.perf_counter()
+    if args.study == "paper":
+        from ffsm_gym.study import DEFAULT_REPORT_DIR, run_paper_study
+
+        out = run_paper_study(args.out or DEFAULT_REPORT_DIR, seed=args.seed, plots=not args.no_plots,
+                              progress=None)
+        print(f"wrote {out} in {time.perf_counter() - start:.1f} s")
+        return 0
+    out = args.out
+    if out is None:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        out = Path("runs") / "evaluate" / f"{args.scenario}__{args.policy}__s{args.seed}__{stamp}"
+    overrides = () if args.duration is None else (("duration", args.duration),)
+    options = EvaluateOptions(policy=args.policy, scenario=args.scenario, gains=args.gains,
+                              episodes=args.episodes, seed=args.seed, convention=args.convention, out=out,
+                              plots=not args.no_plots, model=args.model, batch_size=args.batch_size,
+                              env_overrides=overrides, progress=None, num_threads=args.threads)
+    try:
+        report = run_evaluation(options)
+    except FileNotFoundError as exc:  # a missing --model is a usage error, not a crash
+        parser.error(str(exc))
+    print(report.table)
+    for skipped in report.skipped:
+        print(f"skipped: {skipped}")
+    print(f"wrote {report.out_dir} in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
