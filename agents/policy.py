@@ -22,10 +22,9 @@ import numpy as np
 from agents.residual import ResidualConfig, ResidualCore
 from baselines.controllers import TDLnSMC
 from baselines.gains import TDLnSMCGains
+from ffsm_gym.evaluation import DEFAULT_MODEL  # noqa: F401  (the shipped model; re-exported)
 from ffsm_gym.task import split_observation
 
-#: The shipped model, relative to the repository root.
-DEFAULT_MODEL: Final = Path(__file__).resolve().parents[1] / "models" / "residual_ppo"
 MODEL_FILES: Final = ("model.zip", "vecnormalize.pkl", "config.json")
 #: Version of the directory layout, checked on load.
 FORMAT_VERSION: Final = 1

@@ -340,14 +340,14 @@ def make_policy(name: str, env: Any, gains_preset: str = GAIN_PRESETS[0],
     """Build the policy ``name`` (one of :data:`POLICIES`) for ``env``.
 
     The controllers come from :func:`baselines.make_controller` with ``gains_preset`` and the
-    ``gains`` overrides; ``"residual-ppo"`` from ``agents.residual.load_policy(model_path or
+    ``gains`` overrides; ``"residual-ppo"`` from ``agents.policy.load_policy(model_path or
     DEFAULT_MODEL, env)`` (imported lazily; ``gains_preset`` and ``gains`` do not apply to it).
     A vector env is replaced by its template single env (same configuration, which is what the
     builders read); every policy is a batch-first predictor.
 
     Raises:
         ValueError: for an unknown name (the message lists the valid ones), gain preset or gain,
-            or if ``agents.residual`` cannot be imported.
+            or if ``agents.policy`` cannot be imported.
         FileNotFoundError: if the residual model file does not exist.
     """
     single = getattr(env, "template", env)
@@ -358,9 +358,9 @@ def make_policy(name: str, env: Any, gains_preset: str = GAIN_PRESETS[0],
     if name == "residual-ppo":
         path = resolve_model(model_path)
         try:
-            from agents.residual import load_policy
+            from agents.policy import load_policy
         except ImportError as exc:
-            raise ValueError(f"policy 'residual-ppo' needs agents.residual.load_policy, which cannot be "
+            raise ValueError(f"policy 'residual-ppo' needs agents.policy.load_policy, which cannot be "
                              f"imported: {exc}") from exc
         return load_policy(path, single)
     raise ValueError(f"unknown policy {name!r}; valid policies: {list(POLICIES)}")
