@@ -32,11 +32,12 @@ Reward of one agent step (``K = period`` physics steps; each term <= 0):
     r = -\frac{1}{K} \sum_{k=1}^{K} \sum_j \Big( w_{sq} \frac{e_{k,j}^2}{s_{sq,j}^2}
                                           + w_{abs} \frac{|e_{k,j}|}{s_{abs,j}} \Big) - w_{res} |a|^2,
 
-with per-joint scales ``s_sq = sq_scale`` ((0.007, 0.1, 0.1) rad) and ``s_abs = abs_scale``
-((0.0007, 0.01, 0.01) rad; the base attitude's errors are smaller, so weighted more), so that the initial
-transient (errors near 1 rad that the residual can hardly change) does not drown the steady-state
-error the IAE and IATE measure; the true (noise-free) error after each physics step (true ``q`` of
-``info`` against the observation's reference, exact up to its float32 rounding). The first term
+with per-joint scales ``s_sq = sq_scale`` ((0.014, 0.1, 0.1) rad) and ``s_abs = abs_scale``
+((0.001, 0.01, 0.01) rad; the base attitude's errors are smaller: weighted more), so that the
+initial transient (errors near 1 rad that the residual can hardly change) does not drown the
+steady-state error the IAE and IATE measure; the true (noise-free) error after each physics step
+(true ``q`` of ``info`` against the observation's reference, exact up to its float32 rounding). The
+first term
 summed over an episode is ``w_sq`` times a weighted sum of the joints' ISE divided by ``K dt``; the
 second the IAE likewise: the reward is the tracking metrics' integrand plus a small
 residual-effort term.
@@ -74,12 +75,12 @@ class ResidualConfig:
     rate_scale: float = 0.2  #: [rad/s] scale of rate errors in the observation
     surface_scale: float = 0.2  #: [rad/s] scale of the sliding variable in the observation
     #: [rad] per-joint error scales of the squared-error reward term (a float: every joint)
-    sq_scale: float | tuple[float, ...] = (0.007, 0.1, 0.1)
-    #: [rad] per-joint error scales of the absolute-error reward term. The base attitude's is ~14x
+    sq_scale: float | tuple[float, ...] = (0.014, 0.1, 0.1)
+    #: [rad] per-joint error scales of the absolute-error reward term. The base attitude's is 10x
     #: smaller: its errors are smaller (TD-LnSMC: mean |e0| about 2 mrad against 6-10 mrad on the
-    #: joints), and with 5x the agent still traded base accuracy for joint accuracy (measured: IATE
-    #: of q0 5 % above TD-LnSMC's after 1.5 M steps).
-    abs_scale: float | tuple[float, ...] = (0.0007, 0.01, 0.01)
+    #: joints). Tried on seed 0, 1.5 M steps: 5x left the IATE of q0 5 % above TD-LnSMC's; 14x
+    #: barely learned (the q0 term drowned the joints'); 10x beat TD-LnSMC on every joint.
+    abs_scale: float | tuple[float, ...] = (0.001, 0.01, 0.01)
     w_sq: float = 1.0  #: [-] weight of the squared-error term
     w_abs: float = 1.0  #: [-] weight of the absolute-error term
     w_residual: float = 0.01  #: [-] weight of the residual effort ``|a|^2``
