@@ -87,7 +87,8 @@ class ResidualPolicy:
         return (total[0] if single else total), None
 
 
-def save_agent(directory: str | Path, model: Any, vec_normalize: Any, config: dict[str, Any]) -> Path:
+def save_agent(directory: str | Path, model: Any, vec_normalize: Any, config: dict[str, Any],
+               extra: dict[str, Any] | None = None) -> Path:
     """Write an agent directory atomically (a temporary sibling renamed into place).
 
     Args:
@@ -95,6 +96,7 @@ def save_agent(directory: str | Path, model: Any, vec_normalize: Any, config: di
         model: the SB3 model.
         vec_normalize: the training ``VecNormalize`` (its statistics are saved).
         config: the exact training configuration (JSON-serializable).
+        extra: more files, name -> object to pickle (e.g. a checkpoint's ``resume.pkl``).
     """
     directory = Path(directory)
     directory.parent.mkdir(parents=True, exist_ok=True)
@@ -103,6 +105,9 @@ def save_agent(directory: str | Path, model: Any, vec_normalize: Any, config: di
         model.save(tmp / "model.zip")
         vec_normalize.save(str(tmp / "vecnormalize.pkl"))
         (tmp / "config.json").write_text(json.dumps({"format": FORMAT_VERSION, **config}, indent=2) + "\n")
+        for name, obj in (extra or {}).items():
+            with open(tmp / name, "wb") as f:
+                pickle.dump(obj, f, protocol=pickle.HIGHEST_PROTOCOL)
         if directory.exists():
             old = directory.with_name(f".{directory.name}.old")
             shutil.rmtree(old, ignore_errors=True)

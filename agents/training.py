@@ -31,6 +31,8 @@ DEFAULT_HYPERPARAMS: Final = Path(__file__).resolve().parents[1] / "hyperparams"
 #: PPO keyword arguments taken from the hyperparameter file.
 PPO_KEYS: Final = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef",
                    "vf_coef", "max_grad_norm", "learning_rate", "target_kl")
+#: The file of a checkpoint that makes a resume exact (environments and RNG states).
+RESUME_FILE: Final = "resume.pkl"
 #: Keys of the file that are not PPO keyword arguments.
 META_KEYS: Final = ("n_envs", "n_timesteps", "policy", "policy_kwargs", "normalize", "env_kwargs")
 
@@ -112,6 +114,36 @@ def _run_config(settings: TrainSettings, params: dict[str, Any]) -> dict[str, An
     }
 
 
+def resume_state(train_env: Any) -> dict[str, Any]:
+    """What a checkpoint needs beyond the model file for an exact resume.
+
+    The environments under the ``VecMonitor`` and ``VecNormalize`` (plants, TD-LnSMC memories, the
+    plants' RNGs), the monitor's episode counters, the running returns of the reward normalization,
+    and the torch, numpy and Python RNG states (PPO's minibatch order and action sampling).
+    """
+    import random
+
+    import torch
+
+    rng = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    monitor = train_env.venv  # VecMonitor: its class attributes do not pickle, its counters do
+    counters = {k: getattr(monitor, k) for k in _MONITOR_COUNTERS}
+    return {"env": monitor.venv, "monitor": counters, "returns": train_env.returns, "rng": rng}
+
+
+_MONITOR_COUNTERS: Final = ("episode_returns", "episode_lengths", "episode_count")
+
+
+def _restore_rng(rng: dict[str, Any]) -> None:
+    import random
+
+    import torch
+
+    torch.set_rng_state(rng["torch"])
+    np.random.set_state(rng["numpy"])
+    random.setstate(rng["python"])
+
+
 def make_envs(config: dict[str, Any], seed: int) -> tuple[Any, Any]:
     """Training env (randomized, normalized) and evaluation env (the paper's nominal case)."""
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
@@ -148,19 +180,29 @@ def _callbacks(run_dir: Path, config: dict[str, Any], train_env: Any, eval_env: 
             return True
 
     class Checkpoints(BaseCallback):
-        """Every ``every`` agent steps, an agent directory under ``checkpoints/`` (the last 3 kept)."""
+        """Every ``every`` agent steps, at the start of a rollout, an exact checkpoint (last 3 kept).
+
+        At a rollout's start the update is done and the buffer empty, so the model file, the
+        pickled environments and the RNG states (:func:`resume_state`) are the whole training state.
+        """
 
         def __init__(self, every: int) -> None:
             super().__init__()
-            self.every, self.next = every, every
+            self.every = every
 
-        def _on_step(self) -> bool:
+        def _on_training_start(self) -> None:
+            self.next = (self.num_timesteps // self.every + 1) * self.every
+
+        def _on_rollout_start(self) -> None:
             if self.num_timesteps >= self.next:
                 self.next += self.every
                 save_agent(run_dir / "checkpoints" / f"step_{self.num_timesteps:09d}", self.model, train_env,
-                           {**config, "num_timesteps": self.num_timesteps})
+                           {**config, "num_timesteps": self.num_timesteps},
+                           extra={RESUME_FILE: resume_state(train_env)})
                 for old in sorted((run_dir / "checkpoints").glob("step_*"))[:-3]:
                     shutil.rmtree(old, ignore_errors=True)
+
+        def _on_step(self) -> bool:
             return True
 
     n_envs = config["n_envs"]
@@ -175,7 +217,10 @@ def train(settings: TrainSettings) -> Path:
 
     The run directory holds ``best/`` (best on the nominal case), ``final/``, ``checkpoints/``,
     ``eval/evaluations.npz`` (the learning curve), ``tb/`` (TensorBoard) and ``train_time.json``.
-    Ctrl-C saves ``checkpoints/interrupted`` before exiting.
+    Resuming from a periodic checkpoint (``checkpoints/step_*``) continues exactly as the
+    uninterrupted run would have (same parameters; tested). Ctrl-C saves ``checkpoints/interrupted``:
+    the model and statistics at that moment, resumable but not bit-identical (the rollout under way
+    is lost and the environments start new episodes).
 
     Raises:
         FileNotFoundError: if the hyperparameter file or the resume checkpoint is missing.
@@ -207,15 +252,33 @@ def train(settings: TrainSettings) -> Path:
     run_dir.mkdir(parents=True, exist_ok=True)
 
     torch.set_num_threads(1)  # small MLPs: threads cost more than they give on 2 cores
-    train_env, eval_env = make_envs(config, seed + done)
-    if settings.resume is not None:
+    train_env, eval_env = make_envs(config, seed)
+    state = None
+    if resume is not None:
         import pickle
 
-        with open(Path(settings.resume) / "vecnormalize.pkl", "rb") as f:
-            stats = pickle.load(f)
-        train_env.obs_rms, train_env.ret_rms = stats.obs_rms, stats.ret_rms
-        model = PPO.load(Path(settings.resume) / "model.zip", env=train_env, device="cpu",
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        if (resume / RESUME_FILE).is_file():  # exact: the pickled environments and RNG states
+            with open(resume / RESUME_FILE, "rb") as f:
+                state = pickle.load(f)
+            from stable_baselines3.common.vec_env import VecMonitor
+
+            monitor = VecMonitor(state["env"])
+            for key, value in state["monitor"].items():
+                setattr(monitor, key, value)
+            train_env = VecNormalize.load(str(resume / "vecnormalize.pkl"), monitor)
+            train_env.returns = state["returns"]
+        else:  # e.g. checkpoints/interrupted: same model and statistics, fresh environments
+            with open(resume / "vecnormalize.pkl", "rb") as f:
+                stats = pickle.load(f)
+            train_env.obs_rms, train_env.ret_rms = stats.obs_rms, stats.ret_rms
+        # force_reset=False keeps the saved last observation, which belongs to the pickled envs;
+        # without them the envs are new and must be reset
+        model = PPO.load(resume / "model.zip", env=train_env, device="cpu", force_reset=state is None,
                          tensorboard_log=str(run_dir / "tb"))
+        if state is not None:
+            _restore_rng(state["rng"])  # after load, which re-seeds
     else:
         model = PPO(config["policy"], train_env, seed=seed, device="cpu", verbose=0,
                     tensorboard_log=str(run_dir / "tb"), policy_kwargs=config["policy_kwargs"],

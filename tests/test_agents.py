@@ -19,6 +19,10 @@ from agents.vec_env import ResidualVecEnv  # noqa: E402
 from baselines import make_controller  # noqa: E402
 
 DURATION = 0.3  # s: 300 physics steps, 30 agent steps
+TINY_HP = ("FFSMResidual-v0:\n  n_envs: 2\n  n_timesteps: {steps}\n  policy: MlpPolicy\n  n_steps: 64\n"
+           "  batch_size: 64\n  n_epochs: 2\n  normalize: \"{{'norm_obs': True, 'norm_reward': True}}\"\n"
+           "  policy_kwargs: \"dict(log_std_init=-2.0, net_arch=[16])\"\n"
+           "  env_kwargs:\n    period: 10\n    residual_limit: 50.0\n    randomize: true\n")
 
 
 def tdlnsmc_trajectory(seed=0, every=10):
@@ -69,14 +73,39 @@ def test_batched_training_env_matches_the_single_wrapper():
 def tiny_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("train")
     hp = tmp / "ppo.yml"
-    hp.write_text(
-        "FFSMResidual-v0:\n  n_envs: 2\n  n_timesteps: 256\n  policy: MlpPolicy\n  n_steps: 64\n"
-        "  batch_size: 64\n  n_epochs: 2\n  normalize: \"{'norm_obs': True, 'norm_reward': True}\"\n"
-        "  policy_kwargs: \"dict(log_std_init=-2.0, net_arch=[16])\"\n"
-        "  env_kwargs:\n    period: 10\n    residual_limit: 50.0\n    randomize: true\n")
+    hp.write_text(TINY_HP.format(steps=256))
     settings = TrainSettings(out=tmp, hyperparams=hp, seed=3, run_name="tiny", eval_freq=128,
                              checkpoint_freq=128, progress_bar=False)
     return train(settings)
+
+
+def _parameters(agent_dir):
+    from stable_baselines3 import PPO
+
+    return PPO.load(agent_dir / "model.zip", device="cpu").policy.state_dict()
+
+
+def test_resume_from_a_checkpoint_equals_the_uninterrupted_run(tmp_path):
+    """Three rollouts straight through, or one, a checkpoint, a new process-like resume, two more."""
+    import shutil
+
+    hp = tmp_path / "ppo.yml"
+    hp.write_text(TINY_HP.format(steps=384))
+    common = {"hyperparams": hp, "seed": 7, "eval_freq": 10_000, "checkpoint_freq": 128,
+              "progress_bar": False}
+    straight = train(TrainSettings(out=tmp_path / "a", run_name="run", **common))
+    checkpoint = straight / "checkpoints" / "step_000000128"
+    assert (checkpoint / "resume.pkl").is_file()
+    copy = tmp_path / "b" / "run" / "checkpoints" / checkpoint.name
+    shutil.copytree(checkpoint, copy)
+    resumed = train(TrainSettings(out=tmp_path / "b", resume=copy, **common))
+    assert resumed == tmp_path / "b" / "run"
+    a, b = _parameters(straight / "final"), _parameters(resumed / "final")
+    assert a.keys() == b.keys()
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0, msg=key)
+    start = _parameters(checkpoint)
+    assert any(not torch.equal(start[k], a[k]) for k in a)  # training did move them
 
 
 def test_tiny_training_run_saves_and_reloads(tiny_run):
