@@ -209,7 +209,37 @@ def _callbacks(run_dir: Path, config: dict[str, Any], train_env: Any, eval_env: 
     evaluation = EvalCallback(eval_env, n_eval_episodes=1, eval_freq=max(1, settings.eval_freq // n_envs),
                               log_path=str(run_dir / "eval"), deterministic=True, verbose=0,
                               callback_on_new_best=SaveAgent(run_dir / "best"))
+    _continue_learning_curve(evaluation, run_dir / "eval" / "evaluations.npz", config.get("num_timesteps", 0))
     return [evaluation, Checkpoints(settings.checkpoint_freq)]
+
+
+def _continue_learning_curve(evaluation: Any, path: Path, up_to: int) -> None:
+    """On resume, keep the evaluations up to step ``up_to`` and the best return seen so far."""
+    if up_to <= 0 or not path.is_file():
+        return
+    curve = np.load(path)
+    keep = curve["timesteps"] <= up_to
+    evaluation.evaluations_timesteps = list(curve["timesteps"][keep])
+    evaluation.evaluations_results = [list(r) for r in curve["results"][keep]]
+    evaluation.evaluations_length = [list(r) for r in curve["ep_lengths"][keep]]
+    if keep.any():
+        evaluation.best_mean_reward = float(curve["results"][keep].mean(axis=1).max())
+
+
+def _record_time(path: Path, seconds: float, start_step: int, end_step: int) -> None:
+    """Write the training time, adding this segment to those of earlier (resumed-from) segments."""
+    import os
+
+    segments = []
+    if start_step > 0 and path.is_file():
+        segments = [s for s in json.loads(path.read_text()).get("segments", []) if s["to"] <= start_step]
+    segments.append({"from": start_step, "to": end_step, "seconds": seconds})
+    total = sum(s["seconds"] for s in segments)
+    record = {"seconds": total, "timesteps": end_step, "steps_per_second": end_step / max(total, 1e-9),
+              "segments": segments, "machine": f"{platform.machine()}, {os.cpu_count()} cores"}
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(record, indent=2) + "\n")
+    tmp.replace(path)
 
 
 def train(settings: TrainSettings) -> Path:
@@ -301,8 +331,5 @@ def train(settings: TrainSettings) -> Path:
         raise
     elapsed = time.perf_counter() - start
     save_agent(run_dir / "final", model, train_env, {**config, "num_timesteps": model.num_timesteps})
-    (run_dir / "train_time.json").write_text(json.dumps(
-        {"seconds": elapsed, "timesteps": model.num_timesteps, "resumed_from": done,
-         "steps_per_second": (model.num_timesteps - done) / max(elapsed, 1e-9),
-         "machine": f"{platform.machine()}, {__import__('os').cpu_count()} cores"}, indent=2) + "\n")
+    _record_time(run_dir / "train_time.json", elapsed, done, model.num_timesteps)
     return run_dir
