@@ -13,8 +13,12 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Final
 
 from agents.training import DEFAULT_HYPERPARAMS, TrainSettings, train
+
+#: Largest seed: SB3 seeds numpy's global generator, which takes ``[0, 2**32 - 1]``.
+MAX_SEED: Final = 2**32 - 1
 
 
 def parse_args(argv: list[str] | None = None) -> TrainSettings:
@@ -35,8 +39,16 @@ def parse_args(argv: list[str] | None = None) -> TrainSettings:
         value = getattr(a, name)
         if value is not None and value < 1:
             p.error(f"--{name.replace('_', '-')} must be positive, got {value}")
-    if a.seed < 0:
-        p.error(f"--seed must be non-negative, got {a.seed}")
+    if not 0 <= a.seed <= MAX_SEED:
+        p.error(f"--seed must lie in [0, {MAX_SEED}] (numpy's global seed range), got {a.seed}")
+    for name in ("out", "resume", "hyperparams"):
+        value = getattr(a, name)
+        if value is not None and "\0" in str(value):
+            p.error(f"--{name} must not contain a NUL character, got {str(value)!r}")
+    name = a.run_name
+    if name is not None and (name in ("", ".", "..") or "\0" in name or Path(name).name != name):
+        p.error(f"--run-name must be a plain directory name (no path separator or NUL, not '.' or '..'), "
+                f"got {a.run_name!r}")
     return TrainSettings(out=a.out, hyperparams=a.hyperparams, timesteps=a.timesteps, seed=a.seed,
                          n_envs=a.n_envs, resume=a.resume, eval_freq=a.eval_freq,
                          checkpoint_freq=a.checkpoint_freq, run_name=a.run_name,

@@ -38,7 +38,7 @@ from baselines.surfaces import (
     TimeDelaySurface,
 )
 from ffsm_gym.dynamics import ChainModel, bias_force, jit, mass_matrix
-from ffsm_gym.task import split_observation
+from ffsm_gym.task import MAX_EPISODE_STEPS, split_observation
 
 #: [samples] default GL window of :class:`FOSMC`: the full default episode (20 s at 1 ms), i.e. the
 #: exact GL sums. Chosen by measurement (see the FOSMC docstring): shorter windows shift the
@@ -136,7 +136,7 @@ class SlidingModeController(ABC, Generic[G]):
         """Return the gain ``k_reach`` of the reaching law ``Sdot = -k_reach S``."""
 
     @classmethod
-    def from_env(cls, env: Any, preset: str = DEFAULT_PRESET, **overrides: Any) -> Self:
+    def from_env(cls, env: Any, /, preset: str = DEFAULT_PRESET, **overrides: Any) -> Self:
         """Build the controller for ``env`` from a gain preset with some gains overridden.
 
         Takes the nominal model, ``dt`` and torque limit of ``env.unwrapped``.
@@ -175,23 +175,39 @@ class SlidingModeController(ABC, Generic[G]):
             unclipped (values beyond ``[-1, 1]`` saturate in the env).
 
         Raises:
-            ValueError: if the observation's shape is wrong, ``episode_start`` does not have one
-                flag per observation, or the batch size changed without a :meth:`reset`.
+            ValueError: if the observation is not an int or float array of the right shape,
+                ``episode_start`` is not one bool flag per observation, or the batch size changed
+                without a :meth:`reset`. (A non-finite observation, e.g. a diverged plant's, gives a
+                non-finite action without a warning: callers treat it as the policy's failure.)
         """
-        obs = np.asarray(observation)
+        try:
+            obs = np.asarray(observation)
+        except (TypeError, ValueError, OverflowError):  # ragged nesting
+            raise ValueError(f"observation must be an array of real numbers, got {observation!r}") from None
+        if obs.dtype.kind not in "iuf":  # complex would lose its imaginary part, strings are no numbers
+            raise ValueError(f"observation must be an array of real numbers, got dtype {obs.dtype}")
         single = obs.ndim == 1
         if obs.ndim not in (1, 2):
             raise ValueError(f"observation must be 1-D or 2-D (B, obs_dim), got shape {obs.shape}")
         o = split_observation(obs[None] if single else obs, self.n_dof)
         nb = o.q.shape[0]
         if episode_start is not None:
-            mask = np.asarray(episode_start, dtype=bool).reshape(-1)
+            try:
+                flags = np.asarray(episode_start)
+            except (TypeError, ValueError):  # ragged nesting
+                flags = np.asarray(None)
+            if flags.dtype != np.bool_:  # ``np.asarray("no", dtype=bool)`` would be True
+                raise ValueError(f"episode_start must be bool flags, got {episode_start!r}")
+            mask = flags.reshape(-1)
             if mask.shape != (nb,):
                 raise ValueError(f"episode_start must have one flag per observation ({nb}), "
                                  f"got shape {np.shape(episode_start)}")
             if mask.any():
                 self.surface.reset(mask)
-        s, a_eq = self.surface.evaluate(o.q - o.qr, o.qdot - o.qr_dot)
+        # A diverged plant's observation (inf) gives a non-finite action, which the caller treats as
+        # the policy's failure (ffsm_gym.evaluation); inf - inf in the numpy surfaces must not warn.
+        with np.errstate(invalid="ignore", over="ignore"):
+            s, a_eq = self.surface.evaluate(o.q - o.qr, o.qdot - o.qr_dot)
         self.last_surface = s
         coupling, inertia = self._tiles(nb)
         action = computed_torque_action(coupling, inertia, o.q, o.qdot, o.qr_ddot, a_eq, s,
@@ -335,7 +351,8 @@ class FOSMC(SlidingModeController[FOSMCGains]):
         dt: see :class:`SlidingModeController`.
         torque_limit: see :class:`SlidingModeController`.
         gains: see :class:`SlidingModeController`.
-        memory: GL window length in samples (``>= episode length`` for the exact full memory).
+        memory: GL window length in samples (``>= episode length`` for the exact full memory), at
+            most :data:`~ffsm_gym.task.MAX_EPISODE_STEPS`.
     """
 
     name: ClassVar[str] = "fosmc"
@@ -343,11 +360,16 @@ class FOSMC(SlidingModeController[FOSMCGains]):
 
     def __init__(self, nominal_model: ChainModel, dt: float, torque_limit: float | np.ndarray,
                  gains: FOSMCGains | None = None, memory: int = FOSMC_DEFAULT_MEMORY) -> None:
+        too_long = isinstance(memory, int | np.integer) and not isinstance(memory, bool) \
+            and memory > MAX_EPISODE_STEPS  # type and sign are checked by ShortMemoryGL
+        if too_long:
+            raise ValueError(f"memory must be at most {MAX_EPISODE_STEPS} samples (the longest episode, so "
+                             f"the full memory), got {memory!r}")
         self.memory = memory
         super().__init__(nominal_model, dt, torque_limit, gains)
 
     @classmethod
-    def from_env(cls, env: Any, preset: str = DEFAULT_PRESET, memory: int | None = None,
+    def from_env(cls, env: Any, /, preset: str = DEFAULT_PRESET, memory: int | None = None,
                  **overrides: Any) -> Self:
         """Build the controller for ``env`` from a preset and overrides (see the base class).
 
@@ -373,7 +395,7 @@ CONTROLLERS: Final[dict[str, type[SlidingModeController[Any]]]] = {
 }
 
 
-def make_controller(name: str, env: Any, preset: str = DEFAULT_PRESET,
+def make_controller(name: str, env: Any, /, preset: str = DEFAULT_PRESET,
                     **overrides: Any) -> SlidingModeController[Any]:
     """Build the controller ``name`` (a key of :data:`CONTROLLERS`) for ``env``.
 
@@ -382,6 +404,7 @@ def make_controller(name: str, env: Any, preset: str = DEFAULT_PRESET,
         env: a ``FFSMTrack-v0`` env (wrapped or not).
         preset: ``"paper-high"`` (table 2, default) or ``"paper-low"`` (table 4).
         **overrides: gains to override (e.g. ``k3=2.0``); for ``"fosmc"`` also ``memory``.
+            (``name`` and ``env`` are positional-only, so an override called so is an unknown gain.)
 
     Raises:
         ValueError: for an unknown controller, preset or gain name (each message lists the valid

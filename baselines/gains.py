@@ -12,13 +12,20 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar, Final, Self
 
+import numpy as np
+
 #: Names of the gain presets; the first is the default.
 PRESETS: Final = ("paper-high", "paper-low")
 DEFAULT_PRESET: Final = PRESETS[0]
 
+#: Largest accepted positive gain (in its own unit: 1/s, 1/rad, rad/s, ...). The paper's gains are
+#: below 20; a gain of 1e6 already exceeds any stable sampled design at dt >= 1 us, and much larger
+#: ones overflow the float32 action of an ordinary observation.
+MAX_GAIN: Final = 1e6
+
 # Admissible ranges of a gain: name of the rule -> (predicate, description for the error message).
 _RULES: Final = {
-    "positive": (lambda x: x > 0.0, "must be positive"),
+    "positive": (lambda x: 0.0 < x <= MAX_GAIN, f"must be positive and at most {MAX_GAIN:g}"),
     "open_unit": (lambda x: 0.0 < x < 1.0, "must lie in the open interval (0, 1)"),
     "unit_right_open": (lambda x: 0.0 <= x < 1.0, "must lie in [0, 1)"),
 }
@@ -39,10 +46,12 @@ class Gains:
         for f in fields(self):
             label = f"{type(self).__name__}.{f.name}"
             value = getattr(self, f.name)
-            if isinstance(value, bool):
+            if isinstance(value, bool | np.bool_ | str | bytes):  # float() would accept them
                 raise ValueError(f"{label} must be a real number, got {value!r}")
             try:
                 x = float(value)
+            except OverflowError:  # an int beyond the float range
+                raise ValueError(f"{label} must be finite, got {value!r}") from None
             except (TypeError, ValueError):
                 raise ValueError(f"{label} must be a real number, got {value!r}") from None
             if not math.isfinite(x):
@@ -58,19 +67,21 @@ class Gains:
         return tuple(f.name for f in fields(cls))
 
     @classmethod
-    def preset(cls, name: str = DEFAULT_PRESET, **overrides: float) -> Self:
+    def preset(cls, name: str = DEFAULT_PRESET, /, **overrides: float) -> Self:
         """Return the preset ``name`` (one of :data:`PRESETS`) with some gains overridden.
+
+        ``name`` is positional-only, so an override called ``name`` is reported as an unknown gain.
 
         Raises:
             ValueError: if ``name`` is not a preset (the message lists them), if an override
                 names no gain of this method (the message lists the valid ones), or if a gain
                 is out of range.
         """
-        if name not in cls.PRESET_VALUES:
+        if not isinstance(name, str) or name not in cls.PRESET_VALUES:
             raise ValueError(f"unknown gain preset {name!r}; valid presets: {list(cls.PRESET_VALUES)}")
         return cls(**cls.PRESET_VALUES[name]).replace(**overrides)
 
-    def replace(self, **overrides: float) -> Self:
+    def replace(self, /, **overrides: float) -> Self:
         """Return a copy with the given gains replaced (validated like the constructor).
 
         Raises:

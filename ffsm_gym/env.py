@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, Final, SupportsFloat
 
 import gymnasium as gym
@@ -11,20 +12,24 @@ from gymnasium import spaces
 from ffsm_gym import dynamics
 from ffsm_gym.dynamics import ChainModel
 from ffsm_gym.params import (
+    MAX_REPORTED,
     ChainParams,
     Disturbance,
     UnknownDynamics,
     as_vector,
+    check_at_most,
     check_nonnegative,
     check_positive,
 )
 from ffsm_gym.randomization import Randomization
 from ffsm_gym.scenarios import Scenario, get_scenario, reference
 from ffsm_gym.task import (
+    MAX_EPISODE_STEPS,
     RECORD_FIELDS,
     REWARD_TERMS,
     DivergenceBounds,
     RewardWeights,
+    check_action,
     obs_size,
     observe,
     record_size,
@@ -52,6 +57,8 @@ class FFSMTrackEnv(gym.Env):
     ## Action space
     ``Box(-1, 1, (3,), float32)``: normalized torques; the applied torque is ``tau = 500 N m * clip(a)``.
     Values outside ``[-1, 1]`` are clipped, which *is* the actuator saturation (it happens once, here).
+    Any finite int or float array of shape ``(3,)`` is accepted (``1e300`` saturates); NaN, infinity,
+    another shape, booleans, complex numbers or strings raise ``ValueError`` and do not step.
 
     | index | torque | unit |
     |---|---|---|
@@ -80,7 +87,8 @@ class FFSMTrackEnv(gym.Env):
 
     ## Starting state
     The scenario's initial state (time-varying: at rest at ``q = [pi/4, pi/6, pi/6]``; constant: at
-    rest at ``q = 0``), or ``options={"q": [...], "qdot": [...]}`` passed to ``reset``.
+    rest at ``q = 0``), or ``options={"q": [...], "qdot": [...]}`` passed to ``reset`` (finite, inside
+    the divergence bounds, else ``ValueError``). ``seed`` is ``None`` or a non-negative integer.
 
     ## Episode end
     ``terminated`` when the true state becomes non-finite or leaves
@@ -102,15 +110,18 @@ class FFSMTrackEnv(gym.Env):
     - ``unknown_dynamics``: ``"paper"`` (default: +10 % masses and inertias, joint friction; a choice,
       see MODEL.md section 2), ``None`` (ideal plant, true = nominal) or an
       :class:`~ffsm_gym.params.UnknownDynamics`.
-    - ``noise_std``: std of the Gaussian noise on measured angles [rad] and rates [rad/s] (default 0).
+    - ``noise_std``: std of the Gaussian noise on measured angles [rad] and rates [rad/s] (default 0,
+      at most :data:`~ffsm_gym.params.MAX_REPORTED`).
     - ``integrator``: ``"euler"`` (default) or ``"rk4"``.
     - ``payload``: the Table 1 target grasped at the tip of link 2 (default ``False``); the nominal
       model the controllers get never includes it.
-    - ``dt`` (s, default 0.001) and ``duration`` (s, default 20.0, a whole number of steps).
+    - ``dt`` (s, default 0.001) and ``duration`` (s, default 20.0, a whole number of steps, at most
+      :data:`~ffsm_gym.task.MAX_EPISODE_STEPS`).
     - ``torque_limit``: saturation level [N m], a float or one per joint (default 500).
     - ``chain``: the nominal :class:`~ffsm_gym.params.ChainParams` (default: Table 1).
     - ``reward_weights``: :class:`~ffsm_gym.task.RewardWeights`; ``divergence``:
-      :class:`~ffsm_gym.task.DivergenceBounds`.
+      :class:`~ffsm_gym.task.DivergenceBounds` (``None``: the defaults). The scenario's initial state
+      must lie inside the divergence bounds.
     - ``randomization``: a :class:`~ffsm_gym.randomization.Randomization` to draw the unknown
       dynamics and the disturbance anew at every reset (replacing ``unknown_dynamics`` and
       ``disturbance``); ``None`` (default) keeps them fixed.
@@ -149,27 +160,27 @@ class FFSMTrackEnv(gym.Env):
                              f"coordinates but chain has {n}")
         self.disturbance = _resolve("disturbance", disturbance, Disturbance)
         self.unknown_dynamics = _resolve("unknown_dynamics", unknown_dynamics, UnknownDynamics)
-        self.noise_std = check_nonnegative("noise_std", noise_std)
-        if integrator not in dynamics.INTEGRATORS:
+        self.noise_std = check_at_most("noise_std", check_nonnegative("noise_std", noise_std), MAX_REPORTED)
+        if not isinstance(integrator, str) or integrator not in dynamics.INTEGRATORS:
             raise ValueError(f"integrator must be one of {dynamics.INTEGRATORS}, got {integrator!r}")
         self.integrator = integrator
         if not isinstance(payload, bool):
             raise ValueError(f"payload must be a bool, got {payload!r}")
         self.payload = payload
         self.dt = check_positive("dt", dt)
-        self.duration = check_positive("duration", duration)
-        self.max_steps = round(self.duration / self.dt)
-        if self.max_steps < 1 or abs(self.max_steps * self.dt - self.duration) > 1e-9 * self.duration:
-            raise ValueError(f"duration must be a whole number of steps of dt={self.dt}, got {duration!r}")
+        self.duration = check_at_most("duration", check_positive("duration", duration), MAX_REPORTED)
+        self.max_steps = _episode_steps(self.duration, self.dt)
         self.torque_limit = np.array(as_vector("torque_limit", torque_limit, n))
         if np.any(self.torque_limit <= 0):
             raise ValueError(f"torque_limit must be positive, got {torque_limit!r}")
-        self.reward_weights = RewardWeights() if reward_weights is None else reward_weights
-        self.divergence = DivergenceBounds() if divergence is None else divergence
+        self.reward_weights = _resolve("reward_weights", reward_weights, RewardWeights, default=True)
+        self.divergence = _resolve("divergence", divergence, DivergenceBounds, default=True)
+        self.divergence.check_state(self.scenario.q0, self.scenario.qdot0, ("scenario.q0", "scenario.qdot0"))
         if randomization is not None and not isinstance(randomization, Randomization):
             raise ValueError(f"randomization must be None or a Randomization, got {randomization!r}")
         self.randomization = randomization
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+        if render_mode is not None and (not isinstance(render_mode, str)
+                                        or render_mode not in self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
         self.render_mode = render_mode
@@ -177,6 +188,11 @@ class FFSMTrackEnv(gym.Env):
         #: The model the controllers may use: Table 1 values, no payload, no friction.
         self.nominal_model = ChainModel.from_params(self.chain)
         self._true_chain = self.chain.with_payload() if payload else self.chain
+        if randomization is not None:  # the largest draw must give a valid plant
+            try:
+                self._true_chain.scaled(randomization.mass_scale[1], randomization.inertia_scale[1])
+            except ValueError as exc:
+                raise ValueError(f"randomization.mass_scale/inertia_scale: {exc}") from None
         self._true_model, self._plant = dynamics.make_plant(
             self._true_chain, self.unknown_dynamics, self.disturbance)
         #: This episode's unknown dynamics and disturbance (drawn at reset under ``randomization``).
@@ -209,13 +225,14 @@ class FFSMTrackEnv(gym.Env):
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset to the scenario's initial state, or to ``options["q"]``/``options["qdot"]``."""
-        super().reset(seed=seed)
-        options = {} if options is None else dict(options)
+        seed = check_seed("seed", seed)
+        options = {} if options is None else check_options(options)
         unknown = set(options) - set(RESET_OPTIONS)
         if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: {list(RESET_OPTIONS)}")
-        q0 = as_vector("options['q']", options.get("q", self.scenario.q0), self._n)
-        qdot0 = as_vector("options['qdot']", options.get("qdot", self.scenario.qdot0), self._n)
+            raise ValueError(f"unknown reset option(s) {sorted(unknown, key=repr)}; "
+                             f"valid: {list(RESET_OPTIONS)}")
+        q0, qdot0 = self.initial_state(options)
+        super().reset(seed=seed)
         self._q = np.array([q0])
         self._qdot = np.array([qdot0])
         self._k = 0
@@ -224,11 +241,21 @@ class FFSMTrackEnv(gym.Env):
         obs = self._observe()
         return obs, {"q": self._q[0], "qdot": self._qdot[0], "t": 0.0}
 
+    def initial_state(self, options: Mapping[str, Any]) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Return ``(q0, qdot0)`` from ``options["q"]``, ``options["qdot"]`` or the scenario's.
+
+        Raises:
+            ValueError: naming the option if it is not ``n`` finite numbers or lies outside the
+                divergence bounds (the episode would start diverged).
+        """
+        q0 = as_vector("options['q']", options.get("q", self.scenario.q0), self._n)
+        qdot0 = as_vector("options['qdot']", options.get("qdot", self.scenario.qdot0), self._n)
+        self.divergence.check_state(q0, qdot0, ("options['q']", "options['qdot']"))
+        return q0, qdot0
+
     def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         """Apply the normalized torque ``action`` for one step of ``dt``."""
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (self._n,):
-            raise ValueError(f"action dimension mismatch: expected shape ({self._n},), got {a.shape}")
+        a = check_action(action, (self._n,))
         record = np.empty((1, record_size(self._n)))
         obs = np.empty((1, self.observation_space.shape[0]), np.float32)
         saturated = np.empty((1, self._n), np.bool_)
@@ -296,10 +323,52 @@ class FFSMTrackEnv(gym.Env):
         return state
 
 
-def _resolve(name: str, value: Any, cls: type) -> Any:
-    """Map ``"paper"`` to ``cls()``, keep ``None`` and instances of ``cls``; reject anything else."""
+def _resolve(name: str, value: Any, cls: type, default: bool = False) -> Any:
+    """Map ``"paper"`` to ``cls()``, keep ``None`` and instances of ``cls``; reject anything else.
+
+    With ``default``, ``None`` means ``cls()`` and ``"paper"`` is not accepted.
+    """
+    if default:
+        if value is None or isinstance(value, cls):
+            return cls() if value is None else value
+        raise ValueError(f"{name} must be None or a {cls.__name__}, got {value!r}")
     if isinstance(value, str) and value == PAPER:
         return cls()
     if value is None or isinstance(value, cls):
         return value
     raise ValueError(f"{name} must be 'paper', None or a {cls.__name__}, got {value!r}")
+
+
+def _episode_steps(duration: float, dt: float) -> int:
+    """Return ``duration / dt`` as a whole number of steps in ``[1, MAX_EPISODE_STEPS]``.
+
+    Raises:
+        ValueError: naming ``duration`` and ``dt`` otherwise.
+    """
+    ratio = duration / dt  # may overflow to inf for a tiny dt: then too long
+    if not ratio <= MAX_EPISODE_STEPS + 0.5:
+        raise ValueError(f"duration / dt must be at most {MAX_EPISODE_STEPS} steps, "
+                         f"got duration={duration!r}, dt={dt!r} ({ratio:.3g} steps)")
+    steps = round(ratio)
+    if steps < 1 or abs(steps * dt - duration) > 1e-9 * duration:
+        raise ValueError(f"duration must be a whole number of steps of dt={dt}, got {duration!r}")
+    return steps
+
+
+def check_seed(name: str, seed: Any) -> int | None:
+    """Return ``seed`` as an int (or ``None``), or raise ``ValueError`` naming ``name``.
+
+    Gymnasium's seeding takes non-negative Python ints; numpy integers are converted.
+    """
+    if seed is None:
+        return None
+    if isinstance(seed, bool | np.bool_) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"{name} must be None or a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
+def check_options(options: Any) -> dict[Any, Any]:
+    """Return a copy of the reset ``options`` mapping, or raise ``ValueError`` if it is not one."""
+    if not isinstance(options, Mapping):
+        raise ValueError(f"options must be None or a dict, got {options!r}")
+    return dict(options)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence, Set
 from dataclasses import dataclass, replace
 from typing import Final
 
@@ -19,6 +19,15 @@ TABLE1_BASE: Final = (65.0, 32.0, 1.20)
 TABLE1_LINK1: Final = (7.0, 1.7067, 1.20)
 TABLE1_LINK2: Final = (5.0, 1.2800, 1.20)
 TABLE1_TARGET: Final = (8.0, 0.4083, 1.50)
+
+#: Upper bound of every mass [kg], inertia [kg m^2] and length or offset [m] of a chain: far beyond any
+#: spacecraft, and small enough that the chain constants (sums of mass x length^2) stay finite in float64.
+MAX_BODY_VALUE: Final = 1e30
+
+#: Largest accepted magnitude of every setting that bounds what the env reports: divergence bounds
+#: [rad, rad/s], noise std, reference values and derivatives, duration [s], reward weights. It keeps the
+#: float32 observation of any non-diverged state finite (float32 reaches 3.4e38, with room for noise).
+MAX_REPORTED: Final = 1e30
 
 
 def check_positive(name: str, value: float) -> float:
@@ -38,14 +47,29 @@ def check_nonnegative(name: str, value: float) -> float:
 
 
 def check_finite(name: str, value: float) -> float:
-    """Return ``value`` as float, or raise ``ValueError`` naming ``name`` unless a finite real."""
+    """Return ``value`` as float, or raise ``ValueError`` naming ``name`` unless a finite real.
+
+    Booleans and strings are not real numbers here (``float("1.5")`` and ``float(True)`` would hide a
+    wrong argument); numpy scalars and 0-d arrays are.
+    """
+    if isinstance(value, bool | np.bool_ | str | bytes):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
     try:
         out = float(value)
+    except OverflowError:  # an int beyond the float range
+        raise ValueError(f"{name} must be finite, got {value!r}") from None
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be a real number, got {value!r}") from None
     if not math.isfinite(out):
         raise ValueError(f"{name} must be finite, got {value!r}")
     return out
+
+
+def check_at_most(name: str, value: float, bound: float) -> float:
+    """Return ``value``, or raise ``ValueError`` naming ``name`` if it exceeds ``bound``."""
+    if value > bound:
+        raise ValueError(f"{name} must be at most {bound:g}, got {value!r}")
+    return value
 
 
 def as_vector(name: str, value: float | Sequence[float], n: int | None = None) -> tuple[float, ...]:
@@ -58,6 +82,9 @@ def as_vector(name: str, value: float | Sequence[float], n: int | None = None) -
         if n is None:
             raise ValueError(f"{name} must be a sequence, got the scalar {value!r}")
         value = (value,) * n
+    # Iterable, but not a sequence of numbers: characters, bytes, dict keys, an unordered set.
+    if isinstance(value, str | bytes | Mapping | Set):
+        raise ValueError(f"{name} must be a number or a sequence of numbers, got {value!r}")
     try:
         items = tuple(value)
     except TypeError:
@@ -78,7 +105,8 @@ class Body:
 
     def __post_init__(self) -> None:
         for name in ("mass", "inertia", "length"):
-            object.__setattr__(self, name, check_positive(name, getattr(self, name)))
+            value = check_positive(name, getattr(self, name))
+            object.__setattr__(self, name, check_at_most(name, value, MAX_BODY_VALUE))
 
     def scaled(self, mass_scale: float, inertia_scale: float) -> Body:
         """Return a copy with mass and inertia multiplied by the given factors."""
@@ -113,12 +141,13 @@ class ChainParams:
         object.__setattr__(self, "links", links)
         if self.payload is not None and not isinstance(self.payload, Body):
             raise ValueError(f"payload must be a Body or None, got {self.payload!r}")
-        object.__setattr__(self, "joint1_offset", check_nonnegative("joint1_offset", self.joint1_offset))
+        for name in ("joint1_offset", "payload_offset"):
+            value = check_nonnegative(name, getattr(self, name))
+            object.__setattr__(self, name, check_at_most(name, value, MAX_BODY_VALUE))
         frac = check_finite("com_fraction", self.com_fraction)
         if not 0.0 <= frac <= 1.0:
             raise ValueError(f"com_fraction must lie in [0, 1], got {frac!r}")
         object.__setattr__(self, "com_fraction", frac)
-        object.__setattr__(self, "payload_offset", check_nonnegative("payload_offset", self.payload_offset))
 
     @property
     def n_dof(self) -> int:
@@ -129,13 +158,14 @@ class ChainParams:
         """Return a copy with every body's mass and inertia multiplied by the given factors."""
         mass_scale = check_positive("mass_scale", mass_scale)
         inertia_scale = check_positive("inertia_scale", inertia_scale)
-        payload = None if self.payload is None else self.payload.scaled(mass_scale, inertia_scale)
-        return replace(
-            self,
-            base=self.base.scaled(mass_scale, inertia_scale),
-            links=tuple(b.scaled(mass_scale, inertia_scale) for b in self.links),
-            payload=payload,
-        )
+        try:
+            payload = None if self.payload is None else self.payload.scaled(mass_scale, inertia_scale)
+            base = self.base.scaled(mass_scale, inertia_scale)
+            links = tuple(b.scaled(mass_scale, inertia_scale) for b in self.links)
+        except ValueError as exc:  # the product left the admissible range: name the factors
+            raise ValueError(f"mass_scale={mass_scale!r}, inertia_scale={inertia_scale!r} give an "
+                             f"invalid body: {exc}") from None
+        return replace(self, base=base, links=links, payload=payload)
 
     def with_payload(self, payload: Body | None = None) -> ChainParams:
         """Return a copy grasping ``payload`` (default: the Table 1 target)."""

@@ -3,20 +3,32 @@
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
 
-from ffsm_gym.params import Disturbance, UnknownDynamics, check_finite
+from ffsm_gym.params import Disturbance, UnknownDynamics, as_vector
 
 
 def _check_range(name: str, value: tuple[float, float], lower: float = -math.inf) -> tuple[float, float]:
+    """Return ``value`` as a ``(low, high)`` pair of floats with ``lower <= low <= high``.
+
+    Raises:
+        ValueError: naming ``name`` if the pair is malformed, out of order, below ``lower``, or so
+            wide that ``high - low`` overflows (``Generator.uniform`` could not draw from it).
+    """
+    message = f"{name} must be a (low, high) pair of finite numbers, got {value!r}"
+    if isinstance(value, numbers.Real):
+        raise ValueError(message)
     try:
-        lo, hi = (check_finite(f"{name}[{i}]", v) for i, v in enumerate(value))
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a (low, high) pair of finite numbers, got {value!r}") from exc
+        lo, hi = as_vector(name, value, 2)
+    except ValueError as exc:
+        raise ValueError(message) from exc
     if not lower <= lo <= hi:
         raise ValueError(f"{name} must satisfy {lower} <= low <= high, got {value!r}")
+    if not math.isfinite(hi - lo):
+        raise ValueError(f"{name} is too wide: high - low overflows, got {value!r}")
     return lo, hi
 
 

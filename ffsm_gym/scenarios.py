@@ -9,7 +9,7 @@ from typing import Final
 import numpy as np
 
 from ffsm_gym.dynamics import inline, jit
-from ffsm_gym.params import as_vector
+from ffsm_gym.params import MAX_REPORTED, as_vector
 
 
 @dataclass(frozen=True)
@@ -29,6 +29,14 @@ class SinusoidalReference:
         object.__setattr__(self, "offset", offset)
         for name in ("amplitude", "frequency", "phase"):
             object.__setattr__(self, name, as_vector(name, getattr(self, name), len(offset)))
+        # The observation carries qr, qr_dot and qr_ddot in float32: their peaks must fit.
+        for j, (c, a, w) in enumerate(zip(offset, self.amplitude, self.frequency, strict=True)):
+            peaks = (("|offset| + |amplitude|", abs(c) + abs(a)), ("|amplitude * frequency|", abs(a * w)),
+                     ("|amplitude| * frequency^2", abs(a) * w * w))
+            for label, peak in peaks:
+                if not peak <= MAX_REPORTED:
+                    raise ValueError(f"reference coordinate {j}: {label} = {peak!r} exceeds {MAX_REPORTED:g} "
+                                     f"(offset={c!r}, amplitude={a!r}, frequency={w!r})")
 
     @property
     def n_dof(self) -> int:

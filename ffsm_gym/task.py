@@ -7,13 +7,13 @@ task is defined once.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Final, NamedTuple
+from typing import Any, Final, NamedTuple
 
 import numba
 import numpy as np
 
 from ffsm_gym.dynamics import D0, Q0, SCRATCH_ROWS, STATE_Q, STATE_V, TAU, V0, inline, jit, step_one
-from ffsm_gym.params import check_nonnegative, check_positive
+from ffsm_gym.params import MAX_REPORTED, check_at_most, check_nonnegative, check_positive
 from ffsm_gym.scenarios import reference_into
 
 #: Names of the reward terms, in the order of the ``terms`` array of :func:`task_step`.
@@ -21,6 +21,29 @@ REWARD_TERMS: Final = ("reward_tracking", "reward_torque")
 
 #: Observation fields in order, each ``n`` wide except ``t`` (1 wide).
 OBS_FIELDS: Final = ("q", "qdot", "qr", "qr_dot", "qr_ddot", "t")
+
+#: Longest accepted episode [steps] (1000 s at 1 ms): the reference table and the full-memory FOSMC
+#: history grow with it (about 72 and 48 MB per sub-environment here).
+MAX_EPISODE_STEPS: Final = 1_000_000
+
+
+def check_action(action: Any, shape: tuple[int, ...], name: str = "action") -> np.ndarray:
+    """Return ``action`` as a float64 array of ``shape``, or raise ``ValueError`` naming ``name``.
+
+    Integer and float arrays (and nested sequences of them) are accepted; booleans, complex numbers,
+    strings, objects and ragged nesting are not. Finiteness is the kernels' check (:func:`task_step`).
+    """
+    try:
+        a = np.asarray(action)
+    except (TypeError, ValueError, OverflowError):  # ragged nesting
+        raise ValueError(f"{name} must be an array of real numbers of shape {shape}, "
+                         f"got {action!r}") from None
+    if a.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be an array of real numbers, got dtype {a.dtype}: {action!r}")
+    if a.shape != shape:
+        raise ValueError(f"{name} dimension mismatch: expected shape {shape}, got {a.shape}")
+    with np.errstate(over="ignore"):  # a longdouble beyond float64 becomes inf: rejected as non-finite
+        return a.astype(np.float64, copy=False)
 
 
 def obs_size(n: int) -> int:
@@ -71,7 +94,9 @@ class RewardWeights:
 
     def __post_init__(self) -> None:
         for name in ("tracking", "torque"):
-            object.__setattr__(self, name, check_nonnegative(f"reward_weights.{name}", getattr(self, name)))
+            label = f"reward_weights.{name}"
+            value = check_nonnegative(label, getattr(self, name))
+            object.__setattr__(self, name, check_at_most(label, value, MAX_REPORTED))
 
     def as_array(self) -> np.ndarray:
         """Return the weights in :data:`REWARD_TERMS` order."""
@@ -87,13 +112,22 @@ class DivergenceBounds:
 
     def __post_init__(self) -> None:
         for name in ("max_rate", "max_angle"):
-            object.__setattr__(self, name, check_positive(f"divergence.{name}", getattr(self, name)))
+            label = f"divergence.{name}"
+            value = check_positive(label, getattr(self, name))
+            object.__setattr__(self, name, check_at_most(label, value, MAX_REPORTED))
+
+    def check_state(self, q: tuple[float, ...], qdot: tuple[float, ...],
+                    names: tuple[str, str] = ("q", "qdot")) -> None:
+        """Raise ``ValueError`` naming ``names`` if the state ``q``, ``qdot`` is already out of bounds."""
+        for name, values, bound in ((names[0], q, self.max_angle), (names[1], qdot, self.max_rate)):
+            for j, v in enumerate(values):
+                if not abs(v) <= bound:
+                    raise ValueError(f"{name}[{j}] = {v!r} is outside the divergence bound {bound:g} "
+                                     "(the episode would start diverged)")
 
     def as_array(self) -> np.ndarray:
         """Return ``[max_rate, max_angle]``."""
         return np.array([self.max_rate, self.max_angle])
-
-
 
 
 #: Fields of a step record (:func:`task_step`'s float64 output), each ``n`` wide but the last three.

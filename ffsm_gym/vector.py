@@ -15,12 +15,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ffsm_gym import dynamics
-from ffsm_gym.env import FFSMTrackEnv
-from ffsm_gym.params import as_vector
+from ffsm_gym.env import FFSMTrackEnv, check_options, check_seed
 from ffsm_gym.task import (
     PARALLEL_MIN_BATCH,
     RECORD_FIELDS,
     REWARD_TERMS,
+    check_action,
     observe,
     record_size,
     record_slices,
@@ -104,16 +104,16 @@ class FFSMTrackVectorEnv(VectorEnv):
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset all (or ``options["reset_mask"]``) sub-environments; sub-env ``i`` gets ``seed + i``."""
-        options = {} if options is None else dict(options)
+        options = {} if options is None else check_options(options)
         mask = np.asarray(options.pop("reset_mask", np.ones(self.num_envs, bool)))
         if mask.shape != (self.num_envs,) or mask.dtype != bool:
             raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},)")
         seeds = self._seeds(seed)
         unknown = set(options) - {"q", "qdot"}
         if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: ['q', 'qdot', 'reset_mask']")
-        q0 = as_vector("options['q']", options.get("q", self.template.scenario.q0), self._n)
-        qdot0 = as_vector("options['qdot']", options.get("qdot", self.template.scenario.qdot0), self._n)
+            raise ValueError(f"unknown reset option(s) {sorted(unknown, key=repr)}; "
+                             "valid: ['q', 'qdot', 'reset_mask']")
+        q0, qdot0 = self.template.initial_state(options)
         idx = np.flatnonzero(mask)
         for i in idx:
             if seeds[i] is not None:  # as Env.reset: without a seed the RNG carries on
@@ -125,11 +125,13 @@ class FFSMTrackVectorEnv(VectorEnv):
         if seed is None:
             return [None] * self.num_envs
         if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
+            check_seed("seed", seed)
             return [int(seed) + i for i in range(self.num_envs)]
-        seeds = list(seed)
-        if len(seeds) != self.num_envs:
-            raise ValueError(f"seed must be an int or a list of {self.num_envs} seeds, got {len(seeds)}")
-        return seeds
+        if not isinstance(seed, list | tuple):
+            raise ValueError(f"seed must be None, an int or a list of {self.num_envs} seeds, got {seed!r}")
+        if len(seed) != self.num_envs:
+            raise ValueError(f"seed must be an int or a list of {self.num_envs} seeds, got {len(seed)}")
+        return [check_seed(f"seed[{i}]", s) for i, s in enumerate(seed)]
 
     def _reset_envs(self, idx: np.ndarray, q0: tuple[float, ...], qdot0: tuple[float, ...]) -> None:
         """Put sub-environments ``idx`` at their initial state (drawing new plants if randomized)."""
@@ -161,10 +163,7 @@ class FFSMTrackVectorEnv(VectorEnv):
     # ------------------------------------------------------------------------------------------
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Step every sub-environment with its row of ``actions`` (normalized torques, ``(N, n)``)."""
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs, self._n):
-            raise ValueError(f"actions dimension mismatch: expected shape ({self.num_envs}, {self._n}), "
-                             f"got {a.shape}")
+        a = check_action(actions, (self.num_envs, self._n), "actions")
         resetting = self._needs_reset
         any_resetting = bool(resetting.any())
         noise = self._zero_noise
