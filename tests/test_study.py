@@ -7,7 +7,7 @@ import pytest
 
 from baselines.fractional import gl_apply
 from baselines.gains import FOSMCGains, LnSMCGains, LSMCGains, TDLnSMCGains
-from ffsm_gym import study
+from ffsm_gym import study, surface_study
 from ffsm_gym.evaluation import Trajectory
 
 K1 = LSMCGains.preset("paper-high").k1
@@ -17,44 +17,46 @@ K1 = LSMCGains.preset("paper-high").k1
 def test_linear_surface_matches_the_closed_form(s_value, e0):
     dt = 1e-3
     t = np.arange(10_001) * dt
-    e = study.surface_error("linear", np.full_like(t, s_value), dt=dt, e0=e0)
+    e = surface_study.surface_error("linear", np.full_like(t, s_value), dt=dt, e0=e0)
     # Explicit Euler exactly: e_k = S/k1 + (e0 - S/k1) (1 - k1 dt)^k.
     steady = s_value / K1
     np.testing.assert_allclose(e, steady + (e0 - steady) * (1 - K1 * dt) ** np.arange(len(t)), atol=1e-12)
     # The ODE's solution, to Euler's first-order accuracy.
     exact = steady + (e0 - steady) * np.exp(-K1 * t)
     assert np.max(np.abs(e - exact)) < 1e-3 * max(1.0, abs(e0 - steady))
-    fine = study.surface_error("linear", np.full(100_001, s_value), dt=1e-4, e0=e0)
+    fine = surface_study.surface_error("linear", np.full(100_001, s_value), dt=1e-4, e0=e0)
     assert np.max(np.abs(fine[::10] - exact)) < 1e-4 * max(1.0, abs(e0 - steady))
 
 
 def test_logarithmic_surface_settles_on_its_equilibrium():
     g = LnSMCGains.preset("paper-high")
-    e = study.surface_error("logarithmic", np.full(10_001, 0.2))
+    e = surface_study.surface_error("logarithmic", np.full(10_001, 0.2))
     x = e[-1]
     assert abs(g.beta * math.log1p(g.k1 * x) + g.k2 * x - 0.2) < 1e-9
-    assert study.surface_error("logarithmic", np.zeros(5001), e0=0.3)[-1] == pytest.approx(0.0, abs=1e-9)
+    decay = surface_study.surface_error("logarithmic", np.zeros(5001), e0=0.3)
+    assert decay[-1] == pytest.approx(0.0, abs=1e-9)
 
 
 def test_time_delay_surface_is_the_log_surface_driven_by_s0():
     k4 = TDLnSMCGains.preset("paper-high").k4
     s = 0.1 * np.sin(np.arange(3001) * 1e-3)
     s0 = s - k4 * np.concatenate(([0.0], s[:-1]))
-    np.testing.assert_allclose(study.surface_error("time-delay", s), study.surface_error("logarithmic", s0))
+    np.testing.assert_allclose(surface_study.surface_error("time-delay", s),
+                               surface_study.surface_error("logarithmic", s0))
 
 
 def test_fractional_surface_obeys_its_discrete_equation():
     g = FOSMCGains.preset("paper-high")
     dt = 1e-3
     s = np.full(2001, 0.2)
-    e = study.surface_error("fractional", s, dt=dt)
+    e = surface_study.surface_error("fractional", s, dt=dt)
     integral = gl_apply(-g.alpha, e, dt)
     np.testing.assert_allclose(np.diff(e) / dt, (s - g.k2 * integral - g.k1 * e)[:-1], atol=1e-9)
 
 
 def test_unknown_surface_lists_the_valid_ones():
     with pytest.raises(ValueError, match="fractional"):
-        study.surface_error("cubic", np.zeros(3))
+        surface_study.surface_error("cubic", np.zeros(3))
 
 
 def test_settling_time_and_max_error():
