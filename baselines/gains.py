@@ -7,12 +7,11 @@ angles in rad and time in s.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar, Final, Self
 
-import numpy as np
+from ffsm_gym.params import check_finite
 
 #: Names of the gain presets; the first is the default.
 PRESETS: Final = ("paper-high", "paper-low")
@@ -45,20 +44,10 @@ class Gains:
     def __post_init__(self) -> None:
         for f in fields(self):
             label = f"{type(self).__name__}.{f.name}"
-            value = getattr(self, f.name)
-            if isinstance(value, bool | np.bool_ | str | bytes):  # float() would accept them
-                raise ValueError(f"{label} must be a real number, got {value!r}")
-            try:
-                x = float(value)
-            except OverflowError:  # an int beyond the float range
-                raise ValueError(f"{label} must be finite, got {value!r}") from None
-            except (TypeError, ValueError):
-                raise ValueError(f"{label} must be a real number, got {value!r}") from None
-            if not math.isfinite(x):
-                raise ValueError(f"{label} must be finite, got {value!r}")
+            x = check_finite(label, getattr(self, f.name))
             ok, message = _RULES[self.RULES[f.name]]
             if not ok(x):
-                raise ValueError(f"{label} {message}, got {value!r}")
+                raise ValueError(f"{label} {message}, got {getattr(self, f.name)!r}")
             object.__setattr__(self, f.name, x)
 
     @classmethod

@@ -14,7 +14,7 @@ import numpy as np
 
 from ffsm_gym.dynamics import D0, Q0, SCRATCH_ROWS, STATE_Q, STATE_V, TAU, V0, inline, jit, step_one
 from ffsm_gym.params import MAX_REPORTED, check_at_most, check_nonnegative, check_positive
-from ffsm_gym.scenarios import reference_into
+from ffsm_gym.scenarios import reference, reference_into
 
 #: Names of the reward terms, in the order of the ``terms`` array of :func:`task_step`.
 REWARD_TERMS: Final = ("reward_tracking", "reward_torque")
@@ -162,15 +162,7 @@ def reference_table(ref: np.ndarray, n_steps: int, dt: float) -> np.ndarray:
     The kernels read the table instead of evaluating sines every step; it is computed by the same
     :func:`~ffsm_gym.scenarios.reference_into`, and past its end they evaluate the formula.
     """
-    return _reference_rows(ref, np.arange(n_steps + 1) * dt)
-
-
-@jit
-def _reference_rows(ref, t):
-    out = np.empty((t.shape[0], 3, ref.shape[1]))
-    for i in range(t.shape[0]):
-        reference_into(ref, t[i], out[i])
-    return out
+    return reference(ref, np.arange(n_steps + 1) * dt)
 
 
 @inline
