@@ -43,18 +43,55 @@ def _mean(rows: Sequence[EvalRow], policy: str, metric: str, joint: str) -> floa
     return float(np.mean(values)) if values else float("nan")
 
 
+def _misses(rows: Sequence[EvalRow], agent: str) -> list[str]:
+    """Where ``agent`` fails the goal: IAE/IATE not below TD-LnSMC's, or ISE above, per joint."""
+    fails = []
+    for joint in ("q0", "q1", "q2"):
+        for metric in (*GOAL_METRICS, "ISE"):
+            ours, base = _mean(rows, agent, metric, joint), _mean(rows, "tdlnsmc", metric, joint)
+            if not ours < base if metric in GOAL_METRICS else ours > base:
+                fails.append(f"{metric} {joint} {ours:.4g} vs {base:.4g}")
+    return fails
+
+
 def _goal_lines(rows: Sequence[EvalRow], agents: Sequence[str]) -> list[str]:
     """Per agent: does it beat TD-LnSMC on IAE and IATE on every joint, without worse ISE?"""
     lines = []
     for agent in agents:
-        fails = []
-        for joint in ("q0", "q1", "q2"):
-            for metric in (*GOAL_METRICS, "ISE"):
-                ours, base = _mean(rows, agent, metric, joint), _mean(rows, "tdlnsmc", metric, joint)
-                if not ours < base if metric in GOAL_METRICS else ours > base:
-                    fails.append(f"{metric} {joint} {ours:.4g} vs {base:.4g}")
+        fails = _misses(rows, agent)
         lines.append(f"- {agent}: " + ("**meets the goal**" if not fails else "misses: " + "; ".join(fails)))
     return lines
+
+
+def _findings(evaluations: dict[str, list[Evaluation]], agents: list[str]) -> list[str]:
+    """Data-driven summary: how many seeds meet the goal per case, and the size of the changes."""
+    lines = ["## Findings", ""]
+    for case, evals in evaluations.items():
+        rows = [r for e in evals for r in e.rows]
+        met = [a for a in agents if not _misses(rows, a)]
+        ratios = {m: [_mean(rows, a, m, "q2") / _mean(rows, "tdlnsmc", m, "q2") for a in agents]
+                  for m in ("IAE", "IATE")}
+        tv = [sum(_mean(rows, a, "torque_tv", j) for j in ("q0", "q1", "q2"))
+              / sum(_mean(rows, "tdlnsmc", "torque_tv", j) for j in ("q0", "q1", "q2")) for a in agents]
+        lines.append(f"- **{case}**: {len(met)} of {len(agents)} seeds meet the goal"
+                     + (f" ({', '.join(met)})" if met else "")
+                     + f"; joint 2's IAE is {min(ratios['IAE']):.2f}-{max(ratios['IAE']):.2f} and its "
+                     f"IATE {min(ratios['IATE']):.2f}-{max(ratios['IATE']):.2f} times TD-LnSMC's across the "
+                     f"seeds; the torque total variation (sum over joints) is {min(tv):.2f}-{max(tv):.2f} "
+                     "times TD-LnSMC's.")
+    return lines
+
+
+def _curve_lines(training: list[dict[str, Any]]) -> list[str]:
+    """How each learning curve left and regained its first evaluation's return."""
+    out = []
+    for t in training:
+        back = "never above it again"
+        if t["recovered_at"]:
+            back = f"first above it again at {t['recovered_at']:,} steps"
+        out.append(f"- seed {t['seed']}: first evaluation {t['first']:.0f}, lowest {t['lowest']:.0f} at "
+                   f"{t['lowest_at']:,} steps, {back}; best {t['best']:.0f}.")
+    return out
 
 
 def _spread_table(rows: Sequence[EvalRow], policies: Sequence[str]) -> str:
@@ -83,8 +120,14 @@ def _learning_curves(runs: Sequence[Path], path: Path) -> list[dict[str, Any]]:
         curve = np.load(run / "eval" / "evaluations.npz")
         config = json.loads((run / "best" / "config.json").read_text())
         timing = json.loads((run / "train_time.json").read_text())
-        ax.plot(curve["timesteps"] / 1e6, curve["results"].mean(axis=1), label=f"seed {config['seed']}")
+        steps, returns = curve["timesteps"], curve["results"].mean(axis=1)
+        ax.plot(steps / 1e6, returns, label=f"seed {config['seed']}")
+        low = int(np.argmin(returns))
+        again = np.flatnonzero(returns[low:] > returns[0])
         info.append({"run": run.name, "seed": config["seed"], "best_at": config["num_timesteps"],
+                     "first": float(returns[0]), "lowest": float(returns[low]), "lowest_at": int(steps[low]),
+                     "recovered_at": int(steps[low + again[0]]) if len(again) else None,
+                     "best": float(returns.max()),
                      "timesteps": timing["timesteps"], "seconds": timing["seconds"],
                      "steps_per_second": timing["steps_per_second"]})
     ax.set_xlabel("agent steps [millions] (1 agent step = 10 ms)")
@@ -154,7 +197,16 @@ def _report(evaluations: dict[str, list[Evaluation]], agents: list[str], trainin
               f"{t['steps_per_second']:,.0f} | {t['best_at']:,} |" for t in training]
     lines += ["", "Wall times on this 2-core machine, runs partly sharing the cores; the best model is "
               "the one with the highest return on the nominal case during training.", "",
-              "![learning curves](figures/learning_curves.png)", ""]
+              "![learning curves](figures/learning_curves.png)", "",
+              "The first evaluation is after one update (about TD-LnSMC: zero initial residual):", "",
+              *_curve_lines(training), ""]
+    lines += _findings(evaluations, agents)
+    lines += ["What was tried (seed 0, 1.5 M steps each, documented in `agents/residual.py`): an "
+              "unweighted reward (the initial transient dominated, no gain on the base), the base attitude's "
+              "error weighted 5x (q0's IATE stayed 5 % above TD-LnSMC's), 14x (barely learned) and 10x "
+              "(the shipped setting); a learning rate of 1e-4 instead of 3e-4 (seeds 1 and 2 did not "
+              "improve within 0.65 M steps). Seeds 1 and 2 were stopped at 1 M steps and resumed to 3 M "
+              "(from checkpoints that predate exact resume, so their environments restarted).", ""]
     titles = {"time-varying": "Nominal time-varying case (the paper's)", "constant": "Constant case",
               "randomized": f"{n_random} held-out randomized episodes (mean over episodes)"}
     for case, evals in evaluations.items():
