@@ -8,11 +8,13 @@ Examples::
     python evaluate.py --policy all                  # the four controllers (+ residual-ppo if trained)
     python evaluate.py --episodes 1000               # TD-LnSMC, 1000 episodes, batched
     python evaluate.py --study paper --out reports/paper   # regenerate the paper study report
+    python evaluate.py --sweep default               # the robustness sweep report (reports/robustness)
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -26,11 +28,23 @@ from ffsm_gym.evaluation import (
     run_evaluation,
 )
 from ffsm_gym.metrics import CONVENTIONS
+from ffsm_gym.sweep import AXES, SWEEPS
 
 EPILOG = """\
 the paper study (MODEL.md sections 4-6; about a minute):
   python evaluate.py --study paper [--out reports/paper]
 regenerates reports/paper/ (README.md report, figures, metrics.csv). Only --out and --seed apply.
+
+robustness sweeps (ffsm_gym.sweep; the default one takes about 3 minutes on 2 cores):
+  python evaluate.py --sweep default [--out reports/robustness] [--seeds N] [--axes a,b]
+  python evaluate.py --sweep quick [--out DIR]     # 2 values per axis, 1 seed: a smoke test
+sweeps disturbance amplitude and frequency, model mismatch, measurement noise, payload and the
+residual agent's period around the paper's time-varying case (table 2 gains), for the four
+controllers plus residual-ppo if its model exists; writes metrics.csv, summary.csv, one figure per
+axis and README.md. Finished points are kept in DIR/points/: an interrupted sweep (Ctrl-C) resumes
+where it stopped when rerun with the same options. Only --out, --seed, --seeds, --axes, --model,
+--threads and --no-plots apply; the default --out is reports/robustness (default) or
+runs/sweep/<name>.
 
 outputs: without --out, results go to runs/evaluate/<scenario>__<policy>__s<seed>__<time>/
 (metrics.csv, trajectories.npz, figures).
@@ -76,6 +90,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "on an otherwise idle machine with large batches)")
     p.add_argument("--study", choices=["paper"], default=None,
                    help="run the paper study instead (see below)")
+    p.add_argument("--sweep", choices=list(SWEEPS), default=None,
+                   help="run a robustness sweep instead (see below)")
+    p.add_argument("--seeds", type=positive_int, default=None,
+                   help="--sweep: episodes (seeds) per point (default: 3; quick: 1)")
+    p.add_argument("--axes", default=None,
+                   help="--sweep: comma-separated subset of the axes (default: all: "
+                        + ",".join(AXES) + ")")
     return p
 
 
@@ -84,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     start = time.perf_counter()
+    if args.sweep is not None:
+        return run_sweep_command(parser, args, sys.argv[1:] if argv is None else argv)
     if args.study == "paper":
         from ffsm_gym.study import DEFAULT_REPORT_DIR, run_paper_study
 
@@ -108,6 +131,30 @@ def main(argv: list[str] | None = None) -> int:
     for skipped in report.skipped:
         print(f"skipped: {skipped}")
     print(f"wrote {report.out_dir} in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
+def run_sweep_command(parser: argparse.ArgumentParser, args: argparse.Namespace, argv: list[str]) -> int:
+    """Run ``--sweep`` (see :mod:`ffsm_gym.sweep`); Ctrl-C keeps the finished points."""
+    from ffsm_gym.sweep import DEFAULT_REPORT_DIR, get_sweep, run_sweep
+
+    try:
+        sweep = get_sweep(args.sweep, seeds=args.seeds, seed=args.seed,
+                          axes=None if args.axes is None else [a.strip() for a in args.axes.split(",")])
+    except ValueError as exc:
+        parser.error(str(exc))
+    out = args.out or (DEFAULT_REPORT_DIR if args.sweep == "default" else Path("runs") / "sweep" / args.sweep)
+    try:
+        report = run_sweep(sweep, out, model_path=args.model, num_threads=args.threads,
+                           plots=not args.no_plots, command=shlex.join(["python", "evaluate.py", *argv]))
+    except FileNotFoundError as exc:
+        parser.error(str(exc))
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: finished points are kept in {Path(out) / 'points'}; rerun the same command "
+              "to resume", file=sys.stderr)
+        return 130
+    print(f"wrote {report.out_dir}: {report.points} points ({report.computed} evaluated, {report.reused} "
+          f"reused) in {report.seconds:.1f} s")
     return 0
 
 

@@ -20,11 +20,11 @@ also draws the noise. The paper's fixed phases ``(pi/2, 0, 0)`` are one draw of 
   its case, seeds, env overrides, the residual model's bytes); a rerun skips every point whose file
   exists and holds all its seeds, and a point whose conditions equal a finished one's (the base
   value, which every axis contains) is copied, not recomputed. After a code change, delete
-  ``points/`` to recompute.
+  ``points/`` to recompute. ``points/seconds.json`` holds each evaluation's wall time.
 - ``metrics.csv``: tidy long rows (:data:`METRICS_COLUMNS`), one per point, seed, joint and metric
   of :data:`KEPT_METRICS`, in the true-integral convention (:data:`KEPT_CONVENTIONS`) over the full
   episode (:data:`KEPT_WINDOWS`), values to 6 significant digits: that keeps the report small (the
-  paper convention is about ``integral / dt``; :func:`evaluate_point` can return the rest).
+  paper convention is about ``integral / dt``).
 - ``summary.csv``: per axis, value, policy and metric ISE, IAE, IATE *summed over the joints*: the
   number of seeds, how many diverged, and mean, std (``ddof = 1``), min and max over the seeds that
   did not diverge (a diverged episode's metrics cover only the part that ran).
@@ -44,6 +44,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import hashlib
+import json
 import math
 import os
 import sys
@@ -58,6 +59,7 @@ import numpy as np
 
 from ffsm_gym.evaluation import (
     CONTROLLER_NAMES,
+    DEFAULT_MODEL,
     DEFAULT_THREADS,
     EVAL_SCENARIOS,
     POLICIES,
@@ -91,6 +93,8 @@ METRICS_COLUMNS: Final = ("axis", "value", "unit", "policy", "seed", "steps", "d
                           "convention", "window", "metric_value", "metric_unit")
 SUMMARY_COLUMNS: Final = ("axis", "value", "unit", "policy", "metric", "metric_unit", "seeds", "diverged",
                           "mean", "std", "min", "max")
+#: Evaluation wall times [s] of the points, by file name, in ``out/points/``.
+TIMINGS_FILE: Final = "seconds.json"
 _PHASE_RANGE: Final = (0.0, 2.0 * math.pi)  # [rad] per-seed disturbance phase
 _PAPER_PHASE: Final = Disturbance().phase  # [rad] (pi/2, 0, 0)
 
@@ -246,7 +250,7 @@ AXES: Final[dict[str, SweepAxis]] = {a.name: a for a in (
     SweepAxis("noise", (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5), ("noise_std",), "rad (rad/s)",
               "measurement noise std (angles and rates)"),
     SweepAxis("payload", (False, True), ("payload",), "off/on", "grasped payload (Table 1 target)"),
-    SweepAxis("period", (5, 10, 20, 50), ("period",), "steps of 1 ms", "residual agent period",
+    SweepAxis("period", (5, 10, 20, 50), ("period",), "steps", "residual agent period (1 step = 1 ms)",
               policies=("residual-ppo",)),
 )}
 
@@ -537,6 +541,8 @@ class SweepReport(NamedTuple):
     seconds: float  #: [s] wall time of this run
     policies: tuple[str, ...]
     notes: tuple[str, ...]  #: e.g. why residual-ppo was left out
+    timed: int = 0  #: points with a recorded evaluation time (this run or before; copies have none)
+    evaluation_seconds: float = 0.0  #: [s] sum of those times: the sweep's cost from scratch
 
 
 def select_sweep_policies(policies: Sequence[str] | None,
@@ -564,8 +570,6 @@ def select_sweep_policies(policies: Sequence[str] | None,
 
 def resolve_model_name(model_path: str | Path | None) -> str:
     """The residual model path as shown in messages."""
-    from ffsm_gym.evaluation import DEFAULT_MODEL
-
     return f"{DEFAULT_MODEL if model_path is None else model_path}[.zip]"
 
 
@@ -596,7 +600,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, policies: Sequence[str] | None =
     start = time.perf_counter()
     policies, notes = select_sweep_policies(policies, model_path)
     if "residual-ppo" in policies:
-        notes += _period_note(model_path, sweep.base.period)
+        notes += _agent_notes(model_path, sweep.base.period)
     overrides = dict(env_overrides or {})
     points = sweep_points(sweep, policies)
     if not points:
@@ -609,51 +613,99 @@ def run_sweep(sweep: Sweep, out: str | Path, *, policies: Sequence[str] | None =
     for note in notes:
         _log(log, f"note: {note}")
     finished: dict[str, list[SweepRow]] = {}  # digest -> rows of a finished point (this run or before)
+    timings = _read_timings(points_dir)
     computed, files = 0, []
     for i, point in enumerate(points, 1):
         digest = point_digest(point, sweep, overrides, digest_model)
         path = points_dir / f"{point.axis.name}={format_value(point.value)}__{point.policy}__{digest}.csv"
         files.append(path)
         head = f"[{i}/{len(points)}] {point.label}"
-        if (rows := read_point(path, seeds)) is not None:
-            finished.setdefault(digest, rows)
-            _log(log, f"{head}: finished earlier")
-            continue
-        same = finished.get(digest) or _find_same(points_dir, digest, path, seeds)
-        if same is not None:
-            write_rows_atomic(path, _point_rows(point, same))
-            finished.setdefault(digest, same)
-            _log(log, f"{head}: same conditions as {same[0].axis}={same[0].value}, copied")
+        if (done := _reuse(point, path, digest, seeds, finished)) is not None:
+            _log(log, f"{head}: {done}")
             continue
         t0 = time.perf_counter()
         rows = _point_rows(point, evaluate_point(point.policy, point.case, sweep.seeds, sweep.seed,
                                                  model_path=model_path, env_overrides=overrides,
                                                  num_threads=num_threads))
         write_rows_atomic(path, rows)
+        timings[path.name] = round(time.perf_counter() - t0, 3)
+        _write_timings(points_dir, timings)
         finished[digest], computed = rows, computed + 1
         n_div = len({r.seed for r in rows if r.diverged})
-        _log(log, f"{head} ... {time.perf_counter() - t0:.1f} s" + (f" ({n_div} diverged)" if n_div else ""))
+        _log(log, f"{head} ... {timings[path.name]:.1f} s" + (f" ({n_div} diverged)" if n_div else ""))
     stale = len(set(points_dir.glob("*.csv")) - set(files))
     if stale:
         _log(log, f"note: {stale} file(s) in {points_dir} belong to other settings; left in place")
     rows = [r for path in files for r in read_rows(path)]
-    seconds = time.perf_counter() - start
-    report = SweepReport(out, len(points), computed, len(points) - computed, seconds, policies, notes)
+    timed = [timings[f.name] for f in files if f.name in timings]
+    report = SweepReport(out, len(points), computed, len(points) - computed, time.perf_counter() - start,
+                         policies, notes, len(timed), float(sum(timed)))
     write_report(out, sweep, rows, report, plots=plots, command=command)
     return report._replace(seconds=time.perf_counter() - start)
 
 
-def _period_note(model_path: str | Path | None, period: int) -> tuple[str, ...]:
-    """A note if the residual agent was trained at another period than the base case's."""
+def _reuse(point: Point, path: Path, digest: str, seeds: Sequence[int],
+           finished: dict[str, list[SweepRow]]) -> str | None:
+    """Skip a finished point or copy one with the same conditions; return what was done, or ``None``."""
+    if (rows := read_point(path, seeds)) is not None:
+        finished.setdefault(digest, rows)
+        return "finished earlier"
+    same = finished.get(digest) or _find_same(path.parent, digest, path, seeds)
+    if same is None:
+        return None
+    write_rows_atomic(path, _point_rows(point, same))
+    finished.setdefault(digest, same)
+    return f"same conditions as {same[0].axis}={same[0].value}, copied"
+
+
+def _read_timings(points_dir: Path) -> dict[str, float]:
+    """The recorded evaluation times [s] by point file name (``{}`` if none or unreadable)."""
+    try:
+        data = json.loads((points_dir / TIMINGS_FILE).read_text())
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(data, dict):
+        return {}
+    return {str(k): float(v) for k, v in data.items() if isinstance(v, int | float)}
+
+
+def _write_timings(points_dir: Path, timings: Mapping[str, float]) -> None:
+    """Write the timings atomically (a temporary file renamed into place)."""
+    path = points_dir / TIMINGS_FILE
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=points_dir)
+    try:
+        os.chmod(tmp, 0o666 & ~_umask())
+        with os.fdopen(fd, "w") as f:
+            json.dump(dict(sorted(timings.items())), f, indent=0)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _agent_notes(model_path: str | Path | None, period: int) -> tuple[str, ...]:
+    """Notes on the residual agent's training conditions, from its ``config.json``.
+
+    They tell which points lie outside its training distribution; ``()`` for a stand-in or an
+    unreadable model.
+    """
     try:
         from agents.policy import read_config
 
-        trained = int(read_config(resolve_model(model_path))["residual"]["period"])
-    except (ImportError, OSError, KeyError, TypeError, ValueError):  # a stand-in or unreadable model
+        config = read_config(resolve_model(model_path))
+        trained = int(config["residual"]["period"])
+        ranges = dict(config.get("randomization") or {})
+    except (ImportError, OSError, KeyError, TypeError, ValueError):
         return ()
-    if trained == period:
-        return ()
-    return (f"the residual agent was trained at period {trained}, the base case runs it at {period}",)
+    units = {"amplitude": " N m", "frequency": " rad/s", "phase": " rad", "onset": " s"}
+    drawn = ", ".join(f"{k} {float(v[0]):g}..{float(v[1]):g}{units.get(k, '')}" for k, v in ranges.items()
+                      if isinstance(v, list | tuple) and len(v) == 2 and k != "phase")
+    steps = config.get("num_timesteps", "?")
+    notes = [f"the residual agent was trained at period {trained} for {steps} steps"
+             + (f", on episodes drawn with {drawn}" if drawn else "")]
+    if trained != period:
+        notes.append(f"the base case runs the agent at period {period}, not its training period {trained}")
+    return tuple(notes)
 
 
 def _find_same(points_dir: Path, digest: str, path: Path, seeds: Sequence[int]) -> list[SweepRow] | None:
@@ -765,55 +817,95 @@ def show_value(axis: SweepAxis, value: Any, unit: bool = True) -> str:
 
 
 def plot_axis(stats: Sequence[Stat], sweep: Sweep, axis: SweepAxis, path: Path) -> Path:
-    """Plot the summed IAE against ``axis``'s value: a line per policy, a min..max band, ``x`` = diverged."""
+    """Plot the summed IAE against ``axis``'s value: a line per policy, a min..max band, ``x`` = diverged.
+
+    Where some seeds diverged, the ``x`` sits on the mean of the others; where every seed diverged,
+    at the top of the panel (staggered per policy). The y-axis is logarithmic when the values span
+    more than :data:`_LOG_RATIO`; so is the x-axis (symmetric-log if it starts at 0).
+    """
     from matplotlib.lines import Line2D
 
     from ffsm_gym import plots
 
-    fig, axes = plots.new_figure(1, 1, figsize=(7.5, 4.8))
+    fig, axes = plots.new_figure(1, 1, figsize=(8.0, 5.0))
     ax = axes[0, 0]
     categorical = all(isinstance(v, bool) for v in axis.values)
     xs = np.arange(len(axis.values), dtype=float) if categorical else np.array(axis.values, dtype=float)
     plotted = []
-    for policy in _axis_policies(stats, axis):
-        color = f"C{POLICIES.index(policy)}"
-        cells = _axis_stats(stats, axis, policy)
-        mean, lo, hi = (np.array([getattr(c, f) if c else math.nan for c in cells])
-                        for f in ("mean", "min", "max"))
-        ax.plot(xs, mean, marker="o", markersize=4, color=color, linewidth=1.4, label=DISPLAY_NAMES[policy])
-        ax.fill_between(xs, lo, hi, color=color, alpha=0.2, linewidth=0)
-        bad = np.array([bool(c and c.diverged) for c in cells])
-        some, every = bad & np.isfinite(mean), bad & ~np.isfinite(mean)  # some seeds / every seed diverged
-        ax.plot(xs[some], mean[some], "x", color=color, markersize=10, markeredgewidth=2)
-        ax.plot(xs[every], np.full(int(every.sum()), 0.97), "x", color=color, markersize=10,
-                markeredgewidth=2, transform=ax.get_xaxis_transform(), clip_on=False)
-        plotted.extend(v for v in (*lo, *hi) if np.isfinite(v))
+    policies = _axis_policies(stats, axis)
+    for k, policy in enumerate(policies):
+        shift = 0.06 * (k - (len(policies) - 1) / 2) if categorical else 0.0  # side by side on categories
+        plotted += _plot_policy(ax, xs + shift, _axis_stats(stats, axis, policy), policy, k, categorical)
     positive = [v for v in plotted if v > 0]
     if positive and len(positive) == len(plotted) and max(positive) / min(positive) > _LOG_RATIO:
+        from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
         ax.set_yscale("log")
-    if categorical:
-        ax.set_xticks(xs, [show_value(axis, v, unit=False) for v in axis.values])
-        ax.set_xlim(xs[0] - 0.3, xs[-1] + 0.3)
-    elif xs.min() > 0 and xs.max() / xs.min() >= _LOG_RATIO:
-        ax.set_xscale("log")
-        ax.set_xticks(xs, [format_value(v) for v in axis.values])
-        ax.minorticks_off()
+        ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 3.0, 5.0)))
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(NullFormatter())
+    _x_scale(ax, axis, xs, categorical)
     base = axis.base_index(sweep.base)
     if base is not None:
         ax.axvline(xs[base], color="tab:gray", linestyle=":", linewidth=1.0)
-        ax.annotate(" base case", xy=(xs[base], 0.99), xycoords=("data", "axes fraction"), va="top",
+        ax.annotate(" base case", xy=(xs[base], 0.01), xycoords=("data", "axes fraction"), va="bottom",
                     fontsize=8, color="tab:gray")
-    unit = "" if axis.unit in ("-", "") else f" [{axis.unit}]"
-    ax.set_xlabel(f"{axis.label}{unit}")
+    ax.set_xlabel(f"{axis.label} [{axis.unit}]")
     ax.set_ylabel("IAE summed over q0, q1, q2 [rad s]")
     ax.grid(alpha=0.3, which="both")
     handles, labels = ax.get_legend_handles_labels()
     handles.append(Line2D([], [], color="black", marker="x", linestyle="none", markersize=8,
                           markeredgewidth=2))
-    labels.append("diverged\n(x at the top:\nevery seed)")
-    fig.suptitle(f"{axis.label}: mean over {sweep.seeds} seed(s), band = min..max", fontsize=11)
-    fig.legend(handles, labels, loc="outside right upper", fontsize=9, frameon=False)
+    labels.append("diverged (on the mean of the other seeds; at the top if all did)")
+    fig.suptitle(f"Summed IAE against {axis.name}: mean of {sweep.seeds} seed(s), spread min..max",
+                 fontsize=11)
+    fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=9, frameon=False)
     return plots.save(fig, path)
+
+
+def _plot_policy(ax: Any, xs: np.ndarray, cells: Sequence[Stat | None], policy: str, k: int,
+                 categorical: bool) -> list[float]:
+    """Draw one policy's mean, its min..max spread and divergence marks; return the spread's values.
+
+    The spread is a band on a numeric axis, an error bar on categories (nothing lies between them).
+    """
+    color = f"C{POLICIES.index(policy)}"
+    mean, lo, hi = (np.array([getattr(c, f) if c else math.nan for c in cells])
+                    for f in ("mean", "min", "max"))
+    if categorical:
+        ax.errorbar(xs, mean, yerr=np.array([mean - lo, hi - mean]), color=color, marker="o", markersize=5,
+                    capsize=4, linestyle=":", linewidth=1.0, label=DISPLAY_NAMES[policy])
+    else:
+        ax.plot(xs, mean, marker="o", markersize=4, color=color, linewidth=1.4, label=DISPLAY_NAMES[policy])
+        ax.fill_between(xs, lo, hi, color=color, alpha=0.2, linewidth=0)
+    bad = np.array([bool(c and c.diverged) for c in cells])
+    some, every = bad & np.isfinite(mean), bad & ~np.isfinite(mean)  # some seeds / every seed diverged
+    marks = {"color": color, "markersize": 10, "markeredgewidth": 2, "linestyle": "none"}
+    if some.any():
+        ax.plot(xs[some], mean[some], "x", **marks)
+    if every.any():
+        top = np.full(int(every.sum()), 0.96 - 0.05 * k)  # [axes fraction] staggered per policy
+        ax.plot(xs[every], top, "x", transform=ax.get_xaxis_transform(), **marks)
+    return [v for v in (*lo, *hi) if np.isfinite(v)]
+
+
+def _x_scale(ax: Any, axis: SweepAxis, xs: np.ndarray, categorical: bool) -> None:
+    """Ticks at the swept values; a log (or, from 0, symmetric-log) x-axis for a wide range."""
+    if categorical:
+        ax.set_xticks(xs, [show_value(axis, v, unit=False) for v in axis.values])
+        ax.set_xlim(xs[0] - 0.3, xs[-1] + 0.3)
+        return
+    positive = xs[xs > 0]
+    if positive.size < 2 or xs.min() < 0 or positive.max() / positive.min() < _LOG_RATIO:
+        return
+    if xs.min() > 0:
+        ax.set_xscale("log")
+        ax.set_xlim(xs.min() / 1.25, xs.max() * 1.25)
+    else:
+        ax.set_xscale("symlog", linthresh=float(positive.min()), linscale=0.5)
+        ax.set_xlim(-0.25 * positive.min(), xs.max() * 1.25)
+    ax.set_xticks(xs, [format_value(v) for v in axis.values], fontsize=8)
+    ax.minorticks_off()
 
 
 def axis_finding(stats: Sequence[Stat], sweep: Sweep, axis: SweepAxis, policy: str) -> str:
@@ -987,9 +1079,11 @@ def readme(sweep: Sweep, stats: Sequence[Stat], report: SweepReport, command: st
         f"- **Degrades**: moving away from the base value, the first value where the mean summed IAE "
         f"exceeds {DEGRADE_FACTOR:g}x the base case's, or where any seed diverged (state beyond the "
         "env's divergence bounds).",
-        f"- **Run**: {report.points} points; this run evaluated {report.computed} and reused "
-        f"{report.reused} (finished earlier, or the same conditions as another axis's base value) in "
-        f"{report.seconds:.0f} s on {os.cpu_count()} CPU core(s), one numba thread.",
+        f"- **Cost**: {report.points} points, of which {report.timed} distinct evaluations (the others "
+        f"repeat an axis's base value and are copied); evaluating them took "
+        f"{report.evaluation_seconds:.0f} s in all (sum of the per-point wall times in "
+        f"`points/{TIMINGS_FILE}`; one numba thread, {os.cpu_count()} CPU cores). The last run "
+        f"evaluated {report.computed} point(s) and reused {report.reused}.",
         "",
         "| axis | values | unit | what it changes | policies |",
         "|---|---|---|---|---|",
@@ -997,9 +1091,9 @@ def readme(sweep: Sweep, stats: Sequence[Stat], report: SweepReport, command: st
         "",
     ]
     if any(a.name == "period" for a in sweep.axes):
-        lines += ["The shipped residual agent was trained at period 10 (10 ms): every other period is "
-                  "outside its training distribution; the `period` axis shows how it copes, not a tuned "
-                  "design.", ""]
+        lines += ["Every agent period but the one it was trained at (see the note above; the shipped "
+                  "agent's is 10 steps = 10 ms) is outside the residual agent's training distribution: the "
+                  "`period` axis shows how the trained agent copes, not a tuned design.", ""]
     lines += ["## Findings (generated from the data)", "", best_counts(stats, sweep), ""]
     lines += [policy_finding(stats, sweep, p) + "\n" for p in report.policies
               if any(s.policy == p for s in stats)]

@@ -1,0 +1,232 @@
+"""Robustness sweeps: outputs, resume, interruption, divergence, bad axes, the agent-period axis, CLI."""
+
+import csv
+import dataclasses
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ffsm_gym import sweep as sw
+from ffsm_gym.task import DivergenceBounds
+
+#: Short episodes with the disturbance on early, so that tiny sweeps still see it.
+TINY = sw.BaseCase(duration=0.2, onset=0.05)
+POLICIES = ("tdlnsmc", "lsmc")
+REQUIRED = {"axis", "value", "unit", "policy", "seed", "joint", "metric", "convention", "window",
+            "metric_value", "diverged"}
+
+
+def load_cli():
+    path = Path(__file__).resolve().parents[1] / "evaluate.py"
+    spec = importlib.util.spec_from_file_location("evaluate_cli_sweep", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def tiny_sweep(axes=None, seeds=1, base=TINY):
+    return sw.make_sweep("tiny", axes or {"amplitude": (15.0, 60.0)}, seeds=seeds, base=base)
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture
+def counter(monkeypatch):
+    """Count (and pass through) every evaluation of a point."""
+    calls = []
+    real = sw.evaluate_point
+
+    def counting(policy, case, *args, **kwargs):
+        calls.append((policy, case))
+        return real(policy, case, *args, **kwargs)
+
+    monkeypatch.setattr(sw, "evaluate_point", counting)
+    return calls
+
+
+def test_tiny_sweep_writes_tidy_csvs_figures_and_readme(tmp_path):
+    report = sw.run_sweep(tiny_sweep(seeds=2), tmp_path, policies=POLICIES, log=None)
+    assert (report.points, report.computed, report.reused) == (4, 4, 0)
+    rows = read_csv(tmp_path / "metrics.csv")
+    assert REQUIRED <= set(rows[0])
+    assert {r["value"] for r in rows} == {"15", "60"} and {r["policy"] for r in rows} == set(POLICIES)
+    assert {r["seed"] for r in rows} == {"0", "1"} and {r["convention"] for r in rows} == {"integral", "-"}
+    summary = read_csv(tmp_path / "summary.csv")
+    assert set(sw.SUMMARY_COLUMNS) == set(summary[0])
+    assert len(summary) == 2 * 2 * len(sw.SUMMARY_METRICS)
+    # the summary's IAE is the per-seed sum over joints, averaged over seeds
+    iae = [float(r["metric_value"]) for r in rows
+           if (r["value"], r["policy"], r["metric"]) == ("60", "lsmc", "IAE")]
+    cell = next(s for s in summary if (s["value"], s["policy"], s["metric"]) == ("60", "lsmc", "IAE"))
+    assert float(cell["mean"]) == pytest.approx(sum(iae) / 2, rel=1e-6)
+    assert (tmp_path / "iae_amplitude.png").stat().st_size > 1000
+    text = (tmp_path / "README.md").read_text()
+    assert "**TD-LnSMC**" in text and "**LSMC**" in text and "iae_amplitude.png" in text
+    assert "amplitude" in text and "(base)" in text
+    assert len(list((tmp_path / "points").glob("*.csv"))) == 4
+
+
+def test_seeds_differ_through_the_disturbance_phase_without_noise(tmp_path):
+    sw.run_sweep(tiny_sweep({"amplitude": (15.0,)}, seeds=2), tmp_path, policies=("tdlnsmc",), log=None,
+                 plots=False)
+    cell = next(s for s in read_csv(tmp_path / "summary.csv") if s["metric"] == "IAE")
+    assert float(cell["max"]) > float(cell["min"])
+
+
+def test_rerun_skips_finished_points_and_base_values_are_shared(tmp_path, counter):
+    sweep = tiny_sweep({"amplitude": (15.0, 60.0), "noise": (0.0, 0.1)})
+    first = sw.run_sweep(sweep, tmp_path, policies=POLICIES, log=None, plots=False)
+    # 4 values x 2 policies, but amplitude=15 and noise=0 are both the base case: 3 evaluations each
+    assert (first.points, first.computed, len(counter)) == (8, 6, 6)
+    before = (tmp_path / "metrics.csv").read_bytes()
+    second = sw.run_sweep(sweep, tmp_path, policies=POLICIES, log=None, plots=False)
+    assert (second.computed, second.reused, len(counter)) == (0, 8, 6)
+    assert (tmp_path / "metrics.csv").read_bytes() == before
+
+
+def test_damaged_point_file_is_recomputed(tmp_path, counter):
+    sweep = tiny_sweep()
+    sw.run_sweep(sweep, tmp_path, policies=("tdlnsmc",), log=None, plots=False)
+    damaged = sorted((tmp_path / "points").glob("amplitude=60__*.csv"))[0]
+    damaged.write_text("not,a,point\n")
+    sw.run_sweep(sweep, tmp_path, policies=("tdlnsmc",), log=None, plots=False)
+    assert len(counter) == 3 and counter[-1][1].amplitude == 60.0
+
+
+def test_interrupted_run_keeps_finished_points_and_no_temporary_files(tmp_path, monkeypatch):
+    real = sw.evaluate_point
+    calls = []
+
+    def interrupt_after_first(*args, **kwargs):
+        calls.append(args[0])
+        if len(calls) > 1:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(sw, "evaluate_point", interrupt_after_first)
+    out = tmp_path / "report"
+    with pytest.raises(KeyboardInterrupt):
+        sw.run_sweep(tiny_sweep(), out, policies=POLICIES, log=None)
+    files = sorted(p.relative_to(out).as_posix() for p in tmp_path.rglob("*") if p.is_file())
+    assert len(files) == 2 and files[1] == f"points/{sw.TIMINGS_FILE}"  # one finished point, its time
+    assert files[0].startswith("points/amplitude=15__tdlnsmc__") and files[0].endswith(".csv")
+    assert list(json.loads((out / "points" / sw.TIMINGS_FILE).read_text())) == [files[0][len("points/"):]]
+    assert not [p for p in tmp_path.rglob("*") if ".tmp" in p.name]
+    monkeypatch.setattr(sw, "evaluate_point", real)
+    report = sw.run_sweep(tiny_sweep(), out, policies=POLICIES, log=None, plots=False)
+    assert (report.computed, report.reused) == (3, 1) and (out / "metrics.csv").is_file()
+
+
+def test_diverging_point_is_recorded_not_raised(tmp_path):
+    sweep = tiny_sweep({"amplitude": (15.0, 1e5)})
+    sw.run_sweep(sweep, tmp_path, policies=("tdlnsmc",), log=None,
+                 env_overrides={"divergence": DivergenceBounds(max_rate=20.0)})
+    rows = read_csv(tmp_path / "metrics.csv")
+    assert {r["diverged"] for r in rows if r["value"] == "100000"} == {"1"}
+    assert {r["diverged"] for r in rows if r["value"] == "15"} == {"0"}
+    summary = read_csv(tmp_path / "summary.csv")
+    cell = next(s for s in summary if s["value"] == "100000" and s["metric"] == "IAE")
+    assert (cell["seeds"], cell["diverged"], cell["mean"]) == ("1", "1", "nan")
+    text = (tmp_path / "README.md").read_text()
+    assert "diverges at 100000 N m (1/1 seeds)" in text and "diverged 1/1" in text
+
+
+@pytest.mark.parametrize(("axes", "match"), [
+    ({"bogus": (1.0,)}, "bogus"),
+    ({"amplitude": (15.0, -1.0)}, r"amplitude.*-1"),
+    ({"noise": (0.0, "loud")}, r"noise.*loud"),
+    ({"period": (10, 0)}, r"period.*0"),
+    ({"period": (10, 2.5)}, r"period.*2.5"),
+    ({"payload": (False, 1)}, r"payload.*1"),
+    ({"mismatch": (1.1, 0.0)}, r"mismatch.*0"),
+    ({"amplitude": (15.0, 15.0)}, r"amplitude.*distinct"),
+    ({"amplitude": (30.0, 60.0)}, r"amplitude.*base-case value 15"),
+    ({"amplitude": ()}, r"amplitude.*non-empty"),
+])
+def test_bad_axes_and_values_raise_naming_them(axes, match):
+    with pytest.raises(ValueError, match=match):
+        sw.make_sweep("bad", axes)
+
+
+def test_bad_sweep_policy_and_seed_arguments_raise():
+    with pytest.raises(ValueError, match="nope"):
+        sw.get_sweep("nope")
+    with pytest.raises(ValueError, match="sideways"):
+        sw.get_sweep("default", axes=["amplitude", "sideways"])
+    with pytest.raises(ValueError, match="seeds"):
+        sw.get_sweep("quick", seeds=0)
+    with pytest.raises(ValueError, match="pid"):
+        sw.run_sweep(tiny_sweep(), "unused", policies=("pid",), log=None)
+    assert [a.name for a in sw.get_sweep("default", axes=["noise", "payload"]).axes] == ["noise", "payload"]
+
+
+class ZeroModel:
+    """A stand-in PPO model whose residual is always zero."""
+
+    def predict(self, obs, deterministic=True):
+        return np.zeros((obs.shape[0], 3), np.float32), None
+
+
+def test_agent_period_axis_rebuilds_the_residual_policy(tmp_path, monkeypatch):
+    from agents.policy import ResidualPolicy
+    from agents.residual import ResidualConfig
+    from baselines.controllers import TDLnSMC
+    from baselines.gains import TDLnSMCGains
+
+    built = []
+
+    def fake_make_policy(name, venv, *args, **kwargs):
+        assert name == "residual-ppo"
+        env = venv.template
+        controller = TDLnSMC(env.nominal_model, env.dt, env.torque_limit, TDLnSMCGains.preset("paper-high"))
+        return ResidualPolicy(ZeroModel(), None, controller, ResidualConfig())
+
+    real_with_period = sw.with_period
+    monkeypatch.setattr(sw, "make_policy", fake_make_policy)
+    monkeypatch.setattr(sw, "with_period", lambda agent, p: built.append(p) or real_with_period(agent, p))
+    model = tmp_path / "fake_model"
+    model.write_text("stand-in")
+    sweep = tiny_sweep({"amplitude": (15.0,), "period": (10, 50)})
+    report = sw.run_sweep(sweep, tmp_path / "out", policies=("tdlnsmc", "residual-ppo"), model_path=model,
+                          log=None, plots=False)
+    assert report.points == 4 and built == [50]  # period 10 is the base case: no rebuild, and shared
+    summary = read_csv(tmp_path / "out" / "summary.csv")
+    iae = {(s["axis"], s["value"], s["policy"]): float(s["mean"]) for s in summary if s["metric"] == "IAE"}
+    assert {k[2] for k in iae if k[0] == "period"} == {"residual-ppo"}
+    # a zero residual is TD-LnSMC exactly, at any agent period
+    assert iae[("period", "10", "residual-ppo")] == iae[("period", "50", "residual-ppo")]
+    tdlnsmc = iae[("amplitude", "15", "tdlnsmc")]
+    assert iae[("period", "50", "residual-ppo")] == pytest.approx(tdlnsmc, rel=1e-7)
+
+
+def test_period_of_a_loaded_agent_is_replaced():
+    from agents.policy import ResidualPolicy
+    from agents.residual import ResidualConfig
+    from baselines.controllers import TDLnSMC
+    from baselines.gains import TDLnSMCGains
+    from ffsm_gym.env import FFSMTrackEnv
+
+    env = FFSMTrackEnv()
+    controller = TDLnSMC(env.nominal_model, env.dt, env.torque_limit, TDLnSMCGains.preset("paper-high"))
+    agent = ResidualPolicy(ZeroModel(), None, controller, ResidualConfig(w_sq=2.0))
+    other = sw.with_period(agent, 20)
+    assert other.config == dataclasses.replace(agent.config, period=20) and agent.config.period == 10
+
+
+def test_cli_runs_a_sweep_and_rejects_bad_axes(tmp_path, monkeypatch, capsys):
+    quick = dataclasses.replace(sw.SWEEPS["quick"], base=TINY)
+    monkeypatch.setitem(sw.SWEEPS, "quick", quick)
+    monkeypatch.setattr(sw, "residual_model_available", lambda model=None: False)
+    evaluate = load_cli()
+    assert evaluate.main(["--sweep", "quick", "--axes", "payload", "--out", str(tmp_path), "--no-plots"]) == 0
+    assert "8 points (8 evaluated, 0 reused)" in capsys.readouterr().out
+    assert "python evaluate.py --sweep quick --axes payload" in (tmp_path / "README.md").read_text()
+    with pytest.raises(SystemExit):
+        evaluate.main(["--sweep", "quick", "--axes", "payload,sideways"])
+    assert "sideways" in capsys.readouterr().err
