@@ -14,6 +14,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import math
 import shlex
 import sys
 import time
@@ -59,6 +60,22 @@ def positive_int(text: str) -> int:
     return value
 
 
+def nonnegative_int(text: str) -> int:
+    """Parse an integer >= 0 (an argparse ``type``: seeds)."""
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """Parse a finite number > 0 (an argparse ``type``: durations in s)."""
+    value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``evaluate.py``."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=EPILOG,
@@ -73,11 +90,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="gain preset overriding the scenario's (table 2 = paper-high, table 4 = paper-low)")
     p.add_argument("--episodes", type=positive_int, default=1,
                    help="episodes per policy, seeded seed + j (default: 1)")
-    p.add_argument("--seed", type=int, default=0, help="seed of episode 0 (default: 0)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of episode 0 (default: 0)")
     p.add_argument("--convention", default="integral", choices=list(CONVENTIONS),
                    help="convention of the printed table: integral (rad^2 s, rad s, rad s^2) or paper "
                         "(sums over the 1 ms samples) (default: integral)")
-    p.add_argument("--duration", type=float, default=None,
+    p.add_argument("--duration", type=positive_float, default=None,
                    help="episode length in s (default: the env's 20 s)")
     p.add_argument("--out", type=Path, default=None, help="output directory (written atomically)")
     p.add_argument("--no-plots", action="store_true", help="do not write figures")

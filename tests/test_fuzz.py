@@ -902,9 +902,6 @@ def test_evaluate_command_line(argv: list[str], capsys: pytest.CaptureFixture[st
 
 
 @pytest.mark.skipif(EVALUATE is None, reason=EVALUATE_MISSING)
-@pytest.mark.xfail(reason="evaluate.py (not edited here) takes --duration and --seed as bare numbers: nan, "
-                          "inf and negatives pass the parser and fail later, in the env or the seeding",
-                   strict=False)
 @pytest.mark.parametrize("argv", [["--duration", "nan"], ["--duration", "-1"], ["--duration", "inf"],
                                   ["--seed", "-1"]])
 def test_evaluate_rejects_bad_numbers(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
