@@ -42,8 +42,10 @@ def check_action(action: Any, shape: tuple[int, ...], name: str = "action") -> n
         raise ValueError(f"{name} must be an array of real numbers, got dtype {a.dtype}: {action!r}")
     if a.shape != shape:
         raise ValueError(f"{name} dimension mismatch: expected shape {shape}, got {a.shape}")
-    with np.errstate(over="ignore"):  # a longdouble beyond float64 becomes inf: rejected as non-finite
-        return a.astype(np.float64, copy=False)
+    if a.dtype.itemsize > 8:  # a longdouble beyond float64 becomes inf: rejected as non-finite
+        with np.errstate(over="ignore"):
+            return a.astype(np.float64)
+    return a.astype(np.float64, copy=False)
 
 
 def obs_size(n: int) -> int:
