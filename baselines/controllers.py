@@ -206,8 +206,12 @@ class SlidingModeController(ABC, Generic[G]):
                 self.surface.reset(mask)
         # A diverged plant's observation (inf) gives a non-finite action, which the caller treats as
         # the policy's failure (ffsm_gym.evaluation); inf - inf in the numpy surfaces must not warn.
-        with np.errstate(invalid="ignore", over="ignore"):
+        # (np.errstate costs more than the finiteness check, so only when needed.)
+        if np.isfinite(obs).all():
             s, a_eq = self.surface.evaluate(o.q - o.qr, o.qdot - o.qr_dot)
+        else:
+            with np.errstate(invalid="ignore", over="ignore"):
+                s, a_eq = self.surface.evaluate(o.q - o.qr, o.qdot - o.qr_dot)
         self.last_surface = s
         coupling, inertia = self._tiles(nb)
         action = computed_torque_action(coupling, inertia, o.q, o.qdot, o.qr_ddot, a_eq, s,
