@@ -108,7 +108,7 @@ def _run_config(settings: TrainSettings, params: dict[str, Any]) -> dict[str, An
         "n_envs": settings.n_envs or int(params.get("n_envs", 16)),
         "timesteps": int(settings.timesteps or float(params.get("n_timesteps", 1e6))),
         "seed": settings.seed,
-        "hyperparams_file": str(settings.hyperparams),
+        "hyperparams_file": _display_path(settings.hyperparams),
         "versions": {"python": platform.python_version(), "torch": torch.__version__,
                      "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__},
     }
@@ -142,6 +142,15 @@ def _restore_rng(rng: dict[str, Any]) -> None:
     torch.set_rng_state(rng["torch"])
     np.random.set_state(rng["numpy"])
     random.setstate(rng["python"])
+
+
+def _display_path(path: Path) -> str:
+    """``path`` relative to the repository root when inside it (configs stay machine-independent)."""
+    root = DEFAULT_HYPERPARAMS.parents[1]
+    try:
+        return str(Path(path).resolve().relative_to(root))
+    except ValueError:
+        return str(path)
 
 
 def make_envs(config: dict[str, Any], seed: int) -> tuple[Any, Any]:
