@@ -347,8 +347,8 @@ class FOSMC(SlidingModeController[FOSMCGains]):
     ========  =====================  =====================
 
     On the ideal plant the final ``max |e|`` is 9.4e-3 rad with the full memory and 7.9e-5 rad
-    with 2000 samples. The full memory costs about 1.4 times TD-LnSMC per episode (controller +
-    env; ``benchmarks/bench_controllers.py``).
+    with 2000 samples. The full memory costs 1.4-1.8 times TD-LnSMC per episode (controller +
+    env; ``benchmarks/bench_controllers.py``, two runs).
 
     Args:
         nominal_model: see :class:`SlidingModeController`.
