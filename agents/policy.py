@@ -83,7 +83,7 @@ class ResidualPolicy:
             core.memory.previous_error[decide] = (o.q - o.qr)[decide]
         self._steps += 1
         # float64, as the training interface hands it to the plant (a float32 cast would differ)
-        total = core.memory.base + core.memory.residual * core._residual_scale
+        total = core.memory.base + core.memory.residual * core.residual_scale
         return (total[0] if single else total), None
 
 

@@ -142,7 +142,8 @@ class ResidualCore:
         self.config = config
         self.n = controller.n_dof
         self.torque_limit = np.asarray(torque_limit, dtype=np.float64)
-        self._residual_scale = config.residual_limit / self.torque_limit  # action -> normalized torque
+        #: normalized torque per unit of agent action, ``residual_limit / torque_limit`` ``(n,)``
+        self.residual_scale = config.residual_limit / self.torque_limit
         self._inv_sq = 1.0 / np.array(as_vector("sq_scale", config.sq_scale, self.n)) ** 2
         self._inv_abs = 1.0 / np.array(as_vector("abs_scale", config.abs_scale, self.n))
         self.memory: _Memory | None = None
@@ -192,7 +193,7 @@ class ResidualCore:
         """
         cfg, mem, n = self.config, self.memory, self.n
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1, n), -1.0, 1.0)
-        residual = a * self._residual_scale
+        residual = a * self.residual_scale
         b = a.shape[0]
         sq, ab = np.zeros(b), np.zeros(b)
         finished = np.zeros(b, dtype=bool)

@@ -22,10 +22,9 @@ from collections.abc import Callable
 import gymnasium as gym
 import numba
 import numpy as np
+from bench_env import mujoco_runner  # the same MuJoCo yardstick as bench_env (this folder)
 
 import ffsm_gym  # noqa: F401  (registers FFSMTrack-v0)
-from ffsm_gym import mujoco_model
-from ffsm_gym.params import ChainParams
 
 
 def vector_runner(num_envs: int, mode: str) -> Callable[[int], float]:
@@ -38,23 +37,6 @@ def vector_runner(num_envs: int, mode: str) -> Callable[[int], float]:
         start = time.perf_counter()
         for _ in range(steps):
             env.step(action)
-        return time.perf_counter() - start
-
-    return run
-
-
-def mujoco_runner() -> Callable[[int], float]:
-    """Return ``run(steps) -> seconds`` calling ``mujoco.mj_step`` (Euler, 1 ms, zero torque) on one model."""
-    import mujoco
-
-    model, data = mujoco_model.load_model(ChainParams(), 0.001, "euler")
-    mujoco_model.set_reduced_state(model, data, np.array([0.8, 0.5, 0.5]), np.array([0.3, -0.5, 0.8]))
-
-    def run(steps: int) -> float:
-        step = mujoco.mj_step
-        start = time.perf_counter()
-        for _ in range(steps):
-            step(model, data)
         return time.perf_counter() - start
 
     return run
@@ -87,7 +69,7 @@ def main() -> None:
         parser.error("--seconds, --repeats and --sizes must be positive")
 
     runners: dict[str, tuple[Callable[[int], float], int]] = {
-        "mujoco mj_step (one model)": (mujoco_runner(), 1)}
+        "mujoco mj_step (one model)": (mujoco_runner("euler"), 1)}
     for n in args.sizes:
         runners[f"batched N={n}"] = (vector_runner(n, "vector_entry_point"), n)
         runners[f"SyncVectorEnv N={n}"] = (vector_runner(n, "sync"), n)

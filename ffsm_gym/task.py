@@ -53,12 +53,6 @@ def obs_size(n: int) -> int:
     return 5 * n + 1
 
 
-def obs_slices(n: int) -> dict[str, slice]:
-    """Map each observation field name to its slice in the observation vector."""
-    return {name: slice(i * n, (i + 1) * n) if name != "t" else slice(5 * n, 5 * n + 1)
-            for i, name in enumerate(OBS_FIELDS)}
-
-
 class Observation(NamedTuple):
     """An observation split into its fields (each ``(..., n)``, ``t`` is ``(...,)``)."""
 

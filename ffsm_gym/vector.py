@@ -208,8 +208,3 @@ class FFSMTrackVectorEnv(VectorEnv):
         else:
             self._needs_reset = done
         return self._obs, rewards, terminated, truncated, infos
-
-    @property
-    def np_random_list(self) -> list[np.random.Generator]:
-        """The per-sub-environment RNGs."""
-        return self._rngs
