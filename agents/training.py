@@ -9,6 +9,7 @@ key per env id, PPO keyword arguments below it, ``policy_kwargs`` as a Python ``
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import json
 import platform
 import shutil
@@ -21,13 +22,14 @@ from typing import Any, Final
 import numpy as np
 import yaml
 
-from agents.policy import read_config, save_agent
-from agents.residual import ResidualConfig
+from agents.files import read_config, save_agent
+from agents.interface import ResidualConfig
 from ffsm_gym.randomization import Randomization
 
 #: The hyperparameter file's key for this task.
 ENV_ID: Final = "FFSMResidual-v0"
-DEFAULT_HYPERPARAMS: Final = Path(__file__).resolve().parents[1] / "hyperparams" / "ppo.yml"
+#: The packaged hyperparameter file (``agents/hyperparams/ppo.yml``).
+DEFAULT_HYPERPARAMS: Final = Path(str(importlib.resources.files("agents") / "hyperparams" / "ppo.yml"))
 #: PPO keyword arguments taken from the hyperparameter file.
 PPO_KEYS: Final = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef",
                    "vf_coef", "max_grad_norm", "learning_rate", "target_kl")
@@ -145,12 +147,17 @@ def _restore_rng(rng: dict[str, Any]) -> None:
 
 
 def _display_path(path: Path) -> str:
-    """``path`` relative to the repository root when inside it (configs stay machine-independent)."""
-    root = DEFAULT_HYPERPARAMS.parents[1]
-    try:
-        return str(Path(path).resolve().relative_to(root))
-    except ValueError:
-        return str(path)
+    """``path`` as recorded in a run's config (machine-independent where possible).
+
+    Relative to the package or to the working directory if inside them, else as given.
+    """
+    resolved = Path(path).resolve()
+    for root, prefix in ((DEFAULT_HYPERPARAMS.parents[1], "agents/"), (Path.cwd(), "")):
+        try:
+            return prefix + str(resolved.relative_to(root.resolve()))
+        except ValueError:
+            continue
+    return str(path)
 
 
 def make_envs(config: dict[str, Any], seed: int) -> tuple[Any, Any]:

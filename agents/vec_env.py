@@ -1,7 +1,7 @@
 """The residual agent's training env for Stable-Baselines3: ``N`` plants stepped as one batch.
 
 :class:`ResidualVecEnv` is an SB3 ``VecEnv`` over :class:`ffsm_gym.vector.FFSMTrackVectorEnv` with
-the loop of :class:`agents.residual.ResidualCore`: one SB3 step is one agent period for every plant.
+the loop of :class:`agents.core.ResidualCore`: one SB3 step is one agent period for every plant.
 A plant whose episode ends during a period is reset at the end of that period (SB3's same-step
 autoreset), with ``infos[i]["terminal_observation"]`` and ``infos[i]["TimeLimit.truncated"]``.
 """
@@ -16,9 +16,8 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from agents.residual import ResidualConfig, ResidualCore, observation_size
-from baselines.controllers import TDLnSMC
-from baselines.gains import TDLnSMCGains
+from agents.core import ResidualCore, base_controller
+from agents.interface import ResidualConfig, observation_size
 from ffsm_gym.vector import FFSMTrackVectorEnv
 
 
@@ -35,9 +34,7 @@ class ResidualVecEnv(VecEnv):
         self.config = ResidualConfig() if config is None else config
         self.physics = FFSMTrackVectorEnv(num_envs, **env_kwargs)
         tpl = self.physics.template
-        controller = TDLnSMC(tpl.nominal_model, tpl.dt, tpl.torque_limit,
-                             TDLnSMCGains.preset(self.config.gains_preset))
-        self.core = ResidualCore(controller, self.config, tpl.torque_limit)
+        self.core = ResidualCore(base_controller(self.config, tpl), self.config, tpl.torque_limit)
         n = tpl.chain.n_dof
         obs_space = spaces.Box(-np.inf, np.inf, (observation_size(n),), np.float32)
         super().__init__(num_envs, obs_space, spaces.Box(-1.0, 1.0, (n,), np.float32))

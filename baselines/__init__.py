@@ -1,12 +1,11 @@
 """Sliding-mode baseline controllers for ``FFSMTrack-v0`` (``shared/MODEL.md`` section 5).
 
-``make_controller("tdlnsmc", env)`` builds the paper's TD-LnSMC with the table 2 gains; the others
-are ``"lnsmc"``, ``"lsmc"`` and ``"fosmc"``. Every controller has Stable-Baselines3's
+``make_controller("tdlnsmc", env)`` builds the paper's TD-LnSMC with the table 2 gains; every
+controller of :data:`CONTROLLERS` is built the same way. Every controller has Stable-Baselines3's
 ``predict(observation, state, episode_start, deterministic)``.
 """
 
 from baselines.controllers import (
-    CONTROLLERS,
     FOSMC,
     FOSMC_DEFAULT_MEMORY,
     LSMC,
@@ -14,7 +13,6 @@ from baselines.controllers import (
     SlidingModeController,
     TDLnSMC,
     computed_torque_action,
-    make_controller,
 )
 from baselines.fractional import ShortMemoryGL, gl_apply, gl_weights
 from baselines.gains import (
@@ -26,6 +24,7 @@ from baselines.gains import (
     LSMCGains,
     TDLnSMCGains,
 )
+from baselines.registry import CONTROLLERS, ControllerSpec, make_controller
 from baselines.surfaces import (
     FractionalSurface,
     LinearSurface,
@@ -42,6 +41,7 @@ __all__ = [
     "FOSMC_DEFAULT_MEMORY",
     "LSMC",
     "PRESETS",
+    "ControllerSpec",
     "FOSMCGains",
     "FractionalSurface",
     "Gains",

@@ -41,8 +41,7 @@ from ffsm_gym.dynamics import ChainModel, bias_force, jit, mass_matrix
 from ffsm_gym.task import MAX_EPISODE_STEPS, split_observation
 
 #: [samples] default GL window of :class:`FOSMC`: the full default episode (20 s at 1 ms), i.e. the
-#: exact GL sums. Chosen by measurement (see the FOSMC docstring): shorter windows shift the
-#: tracking metrics by several per cent, and the full memory still costs less than twice TD-LnSMC.
+#: exact GL sums (the measured effect of shorter windows: ``docs/fosmc_memory.md``).
 FOSMC_DEFAULT_MEMORY: Final = 20_000
 
 G = TypeVar("G", bound=Gains)
@@ -99,7 +98,8 @@ class SlidingModeController(ABC, Generic[G]):
             ``torque_limit`` is not positive with one entry per coordinate.
     """
 
-    name: ClassVar[str]
+    name: ClassVar[str]  #: the policy name, e.g. ``"tdlnsmc"``
+    label: ClassVar[str]  #: the name in tables and figures, e.g. ``"TD-LnSMC"``
     gains_type: ClassVar[type[Gains]]
 
     def __init__(self, nominal_model: ChainModel, dt: float, torque_limit: float | np.ndarray,
@@ -245,6 +245,7 @@ class LSMC(SlidingModeController[LSMCGains]):
     """
 
     name: ClassVar[str] = "lsmc"
+    label: ClassVar[str] = "LSMC"
     gains_type: ClassVar[type[Gains]] = LSMCGains
 
     def _make_surface(self) -> SlidingSurface:
@@ -270,6 +271,7 @@ class LnSMC(SlidingModeController[LnSMCGains]):
     """
 
     name: ClassVar[str] = "lnsmc"
+    label: ClassVar[str] = "LnSMC"
     gains_type: ClassVar[type[Gains]] = LnSMCGains
 
     def _make_surface(self) -> SlidingSurface:
@@ -301,6 +303,7 @@ class TDLnSMC(SlidingModeController[TDLnSMCGains]):
     """
 
     name: ClassVar[str] = "tdlnsmc"
+    label: ClassVar[str] = "TD-LnSMC"
     gains_type: ClassVar[type[Gains]] = TDLnSMCGains
 
     def _make_surface(self) -> SlidingSurface:
@@ -328,27 +331,10 @@ class FOSMC(SlidingModeController[FOSMCGains]):
 
     ``memory`` [samples] bounds the cost of a step to ``O(memory)``. The default,
     :data:`FOSMC_DEFAULT_MEMORY` = 20 000 (``from_env``: the env's episode length), is the full
-    20 s episode at 1 ms, i.e. the exact GL sums, because truncation changes the method: a window
-    of ``L h`` seconds turns ``I^alpha`` into a windowed integral that forgets old errors, and the
-    slow power-law (Mittag-Leffler) convergence on the full-memory surface becomes exponential.
-    Measured (time-varying scenario, paper-high gains, 20 s, ISE/IAE/IATE by the integral
-    convention of ``ffsm_gym.metrics.tracking_metrics`` on the true error; change against the full
-    memory, largest magnitude over the three joints; every change is a decrease):
-
-    ========  =====================  =====================
-    memory    default env (h, d)     ideal plant
-    samples   ISE / IAE / IATE [%]   ISE / IAE / IATE [%]
-    ========  =====================  =====================
-    500       11 / 16 / 19           9.6 / 39 / 89
-    1000      3.8 / 8.3 / 13         3.2 / 28 / 82
-    2000      2.8 / 6.4 / 12         1.7 / 25 / 79
-    5000      2.0 / 5.2 / 11         1.9 / 24 / 77
-    10000     1.8 / 2.9 / 9.7        0.85 / 11 / 42
-    ========  =====================  =====================
-
-    On the ideal plant the final ``max |e|`` is 9.4e-3 rad with the full memory and 7.9e-5 rad
-    with 2000 samples. The full memory costs 1.4-1.8 times TD-LnSMC per episode (controller +
-    env; ``benchmarks/bench_controllers.py``, two runs).
+    20 s episode at 1 ms, i.e. the exact GL sums: truncation changes the method (a window of
+    ``L h`` seconds turns ``I^alpha`` into a windowed integral that forgets old errors). The
+    measured effect of shorter windows and the cost of the full memory are in
+    ``docs/fosmc_memory.md``.
 
     Args:
         nominal_model: see :class:`SlidingModeController`.
@@ -360,6 +346,7 @@ class FOSMC(SlidingModeController[FOSMCGains]):
     """
 
     name: ClassVar[str] = "fosmc"
+    label: ClassVar[str] = "FOSMC"
     gains_type: ClassVar[type[Gains]] = FOSMCGains
 
     def __init__(self, nominal_model: ChainModel, dt: float, torque_limit: float | np.ndarray,
@@ -391,31 +378,3 @@ class FOSMC(SlidingModeController[FOSMCGains]):
 
     def _reaching_gain(self) -> float:
         return self.gains.k3
-
-
-#: The controllers by name.
-CONTROLLERS: Final[dict[str, type[SlidingModeController[Any]]]] = {
-    cls.name: cls for cls in (TDLnSMC, LnSMC, LSMC, FOSMC)
-}
-
-
-def make_controller(name: str, env: Any, /, preset: str = DEFAULT_PRESET,
-                    **overrides: Any) -> SlidingModeController[Any]:
-    """Build the controller ``name`` (a key of :data:`CONTROLLERS`) for ``env``.
-
-    Args:
-        name: ``"tdlnsmc"``, ``"lnsmc"``, ``"lsmc"`` or ``"fosmc"``.
-        env: a ``FFSMTrack-v0`` env (wrapped or not).
-        preset: ``"paper-high"`` (table 2, default) or ``"paper-low"`` (table 4).
-        **overrides: gains to override (e.g. ``k3=2.0``); for ``"fosmc"`` also ``memory``.
-            (``name`` and ``env`` are positional-only, so an override called so is an unknown gain.)
-
-    Raises:
-        ValueError: for an unknown controller, preset or gain name (each message lists the valid
-            ones) or an out-of-range gain.
-    """
-    try:
-        cls = CONTROLLERS[name]
-    except (KeyError, TypeError):
-        raise ValueError(f"unknown controller {name!r}; valid: {list(CONTROLLERS)}") from None
-    return cls.from_env(env, preset, **overrides)

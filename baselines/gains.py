@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar, Final, Self
 
-from ffsm_gym.params import check_finite
+from ffsm_gym.checks import check_finite
 
 #: Names of the gain presets; the first is the default.
 PRESETS: Final = ("paper-high", "paper-low")

@@ -6,7 +6,8 @@ Measured in one run, interleaved across repeats (the order is rotated every repe
   ``gymnasium.make("Pendulum-v1")`` (zero action), both with Gymnasium's default wrappers;
 - the raw dynamics step :func:`ffsm_gym.dynamics.step` (``B = 1``, the ideal Table 1 plant, no
   disturbance, zero torque) with ``euler`` and ``rk4``, and ``mujoco.mj_step`` on the equivalent MJCF
-  (:func:`ffsm_gym.mujoco_model.build_mjcf`, same ``dt`` and integrator), both called from Python.
+  (:func:`oracles.mujoco_model.build_mjcf`, the tests' oracle; same ``dt`` and integrator), both
+  called from Python.
 
 Goals: ``env.step`` at least as fast as ``Pendulum-v1``; the raw step at least as fast as ``mj_step``.
 
@@ -17,16 +18,21 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 
 import ffsm_gym  # noqa: F401  (registers FFSMTrack-v0)
-from ffsm_gym import dynamics, mujoco_model
+from ffsm_gym import dynamics
 from ffsm_gym.params import ChainParams
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the MuJoCo oracle lives there
+from oracles import mujoco_model  # noqa: E402
 
 DT = 0.001
 Q0 = np.array([np.pi / 4, np.pi / 6, np.pi / 6])

@@ -4,8 +4,12 @@ From one run, interleaved across repeats, medians reported, for N = 1, 16, 64, 2
 
 - the natively batched env, ``gymnasium.make_vec(..., vectorization_mode="vector_entry_point")``;
 - Gymnasium's ``SyncVectorEnv`` of single envs (``vectorization_mode="sync"``);
-- and, as the yardstick, MuJoCo's ``mj_step`` on the equivalent model (:mod:`ffsm_gym.mujoco_model`,
+- and, as the yardstick, MuJoCo's ``mj_step`` on the equivalent model (:mod:`oracles.mujoco_model`,
   explicit Euler there is MuJoCo's semi-implicit ``Euler``) stepping one model at a time from Python.
+
+By default a batch of at least ``PARALLEL_MIN_BATCH`` (128) is spread over numba's threads;
+``--parallel both`` also measures those sizes with ``parallel=False`` (one thread) beside the default.
+Run it with ``NUMBA_NUM_THREADS=1`` too, to see what the threads buy.
 
 Goals at N = 256: batched >= 10x MuJoCo's one-at-a-time rate and >= 30x ``SyncVectorEnv``.
 
@@ -25,11 +29,12 @@ import numpy as np
 from bench_env import mujoco_runner  # the same MuJoCo yardstick as bench_env (this folder)
 
 import ffsm_gym  # noqa: F401  (registers FFSMTrack-v0)
+from ffsm_gym.vector import PARALLEL_MIN_BATCH
 
 
-def vector_runner(num_envs: int, mode: str) -> Callable[[int], float]:
+def vector_runner(num_envs: int, mode: str, **kwargs: object) -> Callable[[int], float]:
     """Return ``run(steps) -> seconds`` stepping ``make_vec`` with zero action."""
-    env = gym.make_vec("FFSMTrack-v0", num_envs=num_envs, vectorization_mode=mode)
+    env = gym.make_vec("FFSMTrack-v0", num_envs=num_envs, vectorization_mode=mode, **kwargs)
     env.reset(seed=0)
     action = np.zeros(env.action_space.shape, dtype=np.float32)
 
@@ -64,6 +69,8 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=0.5, help="time per measurement (default 0.5 s)")
     parser.add_argument("--repeats", type=int, default=5, help="interleaved repeats (default 5)")
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 64, 256, 1024])
+    parser.add_argument("--parallel", choices=["default", "both"], default="default",
+                        help=f"also measure parallel=False at N >= {PARALLEL_MIN_BATCH}")
     args = parser.parse_args()
     if args.seconds <= 0 or args.repeats < 1 or min(args.sizes) < 1:
         parser.error("--seconds, --repeats and --sizes must be positive")
@@ -73,6 +80,8 @@ def main() -> None:
     for n in args.sizes:
         runners[f"batched N={n}"] = (vector_runner(n, "vector_entry_point"), n)
         runners[f"SyncVectorEnv N={n}"] = (vector_runner(n, "sync"), n)
+        if args.parallel == "both" and n >= PARALLEL_MIN_BATCH:
+            runners[f"serial N={n}"] = (vector_runner(n, "vector_entry_point", parallel=False), n)
     rates = measure(runners, args.seconds, args.repeats)
     med = {name: statistics.median(v) for name, v in rates.items()}
     mj = med["mujoco mj_step (one model)"]
@@ -86,7 +95,11 @@ def main() -> None:
     print("-" * len(header))
     for n in args.sizes:
         b, s = med[f"batched N={n}"], med[f"SyncVectorEnv N={n}"]
-        print(f"{n:>6} {b:>20,.0f} {s:>15,.0f} {b / s:>13.1f} {b / mj:>15.1f}")
+        line = f"{n:>6} {b:>20,.0f} {s:>15,.0f} {b / s:>13.1f} {b / mj:>15.1f}"
+        if f"serial N={n}" in med:
+            one = med[f"serial N={n}"]
+            line += f"   parallel=False: {one:,.0f} (the default is {b / one:.2f}x)"
+        print(line)
     if 256 in args.sizes:
         b, s = med["batched N=256"], med["SyncVectorEnv N=256"]
         verdict = {True: "holds", False: "FAILS"}

@@ -30,6 +30,20 @@ INTEGRATORS: Final = ("euler", "rk4")
 
 #: Decorator of every compiled kernel of the project (cached on disk, no fast-math reordering).
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+try:  # numba's option to compile without reference counting; internal to numba, hence the guard
+    from numba.core.cpu import CPUTargetOptions
+
+    NO_REFCOUNT: Final = {"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {}
+except ImportError:  # pragma: no cover - depends on the numba version
+    NO_REFCOUNT: Final = {}  # type: ignore[misc]
+
+#: Decorator of the kernels that allocate nothing (their work arrays are passed in): compiled without
+#: reference counting. In numba every read of an array field of a tuple (the plant, the reference, the
+#: step record) is otherwise an atomic increment and decrement of the array's count: measured at 4.6
+#: times the arithmetic of a task step (``docs/performance.md``). Without the option (another numba)
+#: they compile with reference counting: the same results, slower.
+kernel = numba.njit(cache=True, fastmath=False, nogil=True, **NO_REFCOUNT)
 #: Decorator of the kernels' building blocks: inlined into their callers (a call with array arguments
 #: costs more than the arithmetic of a small chain).
 inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
@@ -301,24 +315,29 @@ def _disturbance(dist, i, t, j):
 
 
 @inline
-def _accel(a, inertia, friction, dist, i, t, w, m, out):
+def _friction(friction, i, j, v):
+    """Joint friction ``viscous_j v + coulomb_j tanh(v / v_c)`` [N m] of plant ``i`` at rate ``v``."""
+    out = friction[i, 0, j] * v
+    if friction[i, 1, j] != 0.0:
+        out += friction[i, 1, j] * np.tanh(v / friction[i, 2, j])
+    return out
+
+
+@inline
+def _accel(plant, i, t, w, m, out):
     """``w[out] = qddot``: ``M qddot = tau - C qdot - tau_friction(qdot) - d(t)`` at ``w[_Q], w[_V]``.
 
     The torque is ``w[TAU]``; ``d(t)`` is left in ``w[_D]``.
     """
-    _mass_and_bias(a, inertia, i, w, m)
+    _mass_and_bias(plant.coupling, plant.inertia, i, w, m)
     for j in range(w.shape[1]):
-        v = w[_V, j]
-        fric = friction[i, 0, j] * v
-        if friction[i, 1, j] != 0.0:
-            fric += friction[i, 1, j] * np.tanh(v / friction[i, 2, j])
-        w[_D, j] = _disturbance(dist, i, t, j)
-        w[_RHS, j] = w[TAU, j] - w[_BIAS, j] - fric - w[_D, j]
+        w[_D, j] = _disturbance(plant.disturbance, i, t, j)
+        w[_RHS, j] = w[TAU, j] - w[_BIAS, j] - _friction(plant.friction, i, j, w[_V, j]) - w[_D, j]
     _solve_spd(m, w, out)
 
 
 @inline
-def step_one(a, inertia, friction, dist, i, t, dt, method, w, m):
+def step_one(plant, i, t, dt, method, w, m):
     """Advance plant ``i`` by ``dt`` [s] from time ``t`` [s] with the torque held (zero-order hold).
 
     Reads the state from ``w[Q0]``, ``w[V0]`` and the applied torque from ``w[TAU]``; leaves the new
@@ -329,7 +348,7 @@ def step_one(a, inertia, friction, dist, i, t, dt, method, w, m):
     for j in range(n):
         w[_Q, j] = w[Q0, j]
         w[_V, j] = w[V0, j]
-    _accel(a, inertia, friction, dist, i, t, w, m, _K1)
+    _accel(plant, i, t, w, m, _K1)
     for j in range(n):
         w[D0, j] = w[_D, j]
     if method == 0:  # explicit (forward) Euler, as in the paper
@@ -341,34 +360,32 @@ def step_one(a, inertia, friction, dist, i, t, dt, method, w, m):
     for j in range(n):
         w[_Q, j] = w[Q0, j] + 0.5 * dt * w[V0, j]
         w[_V, j] = w[_V2, j] = w[V0, j] + 0.5 * dt * w[_K1, j]
-    _accel(a, inertia, friction, dist, i, t + 0.5 * dt, w, m, _K2)
+    _accel(plant, i, t + 0.5 * dt, w, m, _K2)
     for j in range(n):
         w[_Q, j] = w[Q0, j] + 0.5 * dt * w[_V2, j]
         w[_V, j] = w[_V3, j] = w[V0, j] + 0.5 * dt * w[_K2, j]
-    _accel(a, inertia, friction, dist, i, t + 0.5 * dt, w, m, _K3)
+    _accel(plant, i, t + 0.5 * dt, w, m, _K3)
     for j in range(n):
         w[_Q, j] = w[Q0, j] + dt * w[_V3, j]
         w[_V, j] = w[V0, j] + dt * w[_K3, j]
-    _accel(a, inertia, friction, dist, i, t + dt, w, m, _K4)
+    _accel(plant, i, t + dt, w, m, _K4)
     for j in range(n):
         v4 = w[_V, j]
         w[_Q, j] = w[Q0, j] + dt / 6.0 * (w[V0, j] + 2.0 * w[_V2, j] + 2.0 * w[_V3, j] + v4)
         w[_V, j] = w[V0, j] + dt / 6.0 * (w[_K1, j] + 2.0 * w[_K2, j] + 2.0 * w[_K3, j] + w[_K4, j])
 
 
-@jit
-def step_kernel(a, inertia, friction, dist, q, qdot, tau, t, dt, method, q_new, qd_new):
-    """Advance every plant by one step (:func:`step_one`) into ``q_new``, ``qd_new`` (may be the inputs)."""
-    nb, n = q.shape
-    m = np.empty((n, n))
-    w = np.empty((SCRATCH_ROWS, n))
-    for i in range(nb):
-        for j in range(n):
+@kernel
+def _step_kernel(coupling, inertia, friction, disturbance, q, qdot, tau, t, dt, method, q_new, qd_new, w, m):
+    """:func:`step` (flat arguments: numba types a tuple argument at every call, 4 us slower)."""
+    plant = PlantArrays(coupling, inertia, friction, disturbance)
+    for i in range(q.shape[0]):
+        for j in range(q.shape[1]):
             w[Q0, j] = q[i, j]
             w[V0, j] = qdot[i, j]
             w[TAU, j] = tau[i, j]
-        step_one(a, inertia, friction, dist, i, t[i], dt, method, w, m)
-        for j in range(n):
+        step_one(plant, i, t[i], dt, method, w, m)
+        for j in range(q.shape[1]):
             q_new[i, j] = w[_Q, j]
             qd_new[i, j] = w[_V, j]
 
@@ -422,6 +439,20 @@ def accelerations(coupling, inertia, q, qdot, tau):
 
 
 @jit
+def friction_torque(friction, qdot):
+    """Return the joint friction ``viscous v + coulomb tanh(v / v_c)`` [N m], ``(B, n)``.
+
+    ``friction`` is :attr:`PlantArrays.friction` ``(B, 3, n)``, ``qdot`` the rates [rad/s] ``(B, n)``.
+    """
+    nb, n = qdot.shape
+    out = np.empty((nb, n))
+    for i in range(nb):
+        for j in range(n):
+            out[i, j] = _friction(friction, i, j, qdot[i, j])
+    return out
+
+
+@jit
 def disturbance_torque(dist, t):
     """Return the disturbance ``d(t)`` [N m], ``(B, n)``, for ``dist (B, 4, n)`` and ``t (B,)`` [s]."""
     nb, _, n = dist.shape
@@ -460,5 +491,7 @@ def step(
     """
     if out is None:
         out = (np.empty_like(q), np.empty_like(qdot))
-    step_kernel(*plant, q, qdot, tau, t, dt, INTEGRATORS.index(integrator), *out)
+    n = q.shape[1]
+    work = (np.empty((SCRATCH_ROWS, n)), np.empty((n, n)))
+    _step_kernel(*plant, q, qdot, tau, t, dt, INTEGRATORS.index(integrator), *out, *work)
     return out

@@ -10,33 +10,32 @@ import numpy as np
 from gymnasium import spaces
 
 from ffsm_gym import dynamics
-from ffsm_gym.dynamics import ChainModel
-from ffsm_gym.params import (
-    MAX_REPORTED,
-    ChainParams,
-    Disturbance,
-    UnknownDynamics,
+from ffsm_gym.checks import (
     as_vector,
     check_at_most,
     check_nonnegative,
+    check_options,
     check_positive,
+    check_seed,
 )
+from ffsm_gym.dynamics import ChainModel
+from ffsm_gym.params import MAX_REPORTED, ChainParams, Disturbance, UnknownDynamics
 from ffsm_gym.randomization import Randomization
 from ffsm_gym.scenarios import Scenario, get_scenario, reference
 from ffsm_gym.task import (
     MAX_EPISODE_STEPS,
-    RECORD_FIELDS,
     REWARD_TERMS,
+    VECTOR_FIELDS,
     DivergenceBounds,
     RewardWeights,
     check_action,
+    new_record,
     obs_size,
     observe,
-    record_size,
-    record_slices,
     reference_table,
     task_constants,
     task_step,
+    workspace,
 )
 
 #: Marker for "the paper's default" in keyword arguments whose ``None`` means "off".
@@ -193,26 +192,29 @@ class FFSMTrackEnv(gym.Env):
                 self._true_chain.scaled(randomization.mass_scale[1], randomization.inertia_scale[1])
             except ValueError as exc:
                 raise ValueError(f"randomization.mass_scale/inertia_scale: {exc}") from None
-        self._true_model, self._plant = dynamics.make_plant(
-            self._true_chain, self.unknown_dynamics, self.disturbance)
+        self._true_model, plant = dynamics.make_plant(self._true_chain, self.unknown_dynamics,
+                                                      self.disturbance)
+        #: The simulated (true) plant of the current episode, ``B = 1``: what the controllers do not know.
+        self.plant = plant
         #: This episode's unknown dynamics and disturbance (drawn at reset under ``randomization``).
         self.episode_conditions = (self.unknown_dynamics, self.disturbance)
-        self._ref = self.scenario.reference.as_array()
-        self._table = reference_table(self._ref, self.max_steps, self.dt)
-        self._method = dynamics.INTEGRATORS.index(integrator)
-        self._constants = task_constants(self.torque_limit, self.reward_weights, self.divergence)
+        #: The reference as the kernels read it (shared with the batched env).
+        self.reference_table = reference_table(self.scenario.reference.as_array(), self.max_steps, self.dt)
+        #: Saturation, reward weights, divergence bounds, step and integrator, as the kernels read them.
+        self.task_constants = task_constants(self.torque_limit, self.reward_weights, self.divergence, self.dt,
+                                             integrator)
         self._no_noise = np.zeros((1, 2, n))
         self._kbuf = np.zeros(1, np.int64)
-        cols = record_slices(n)
-        self._q_cols, self._qdot_cols = cols["q"], cols["qdot"]
-        self._vector_fields = [(name, cols[name]) for name in RECORD_FIELDS[:5]]
-        self._scalar_cols = slice(cols[RECORD_FIELDS[5]].start, cols[RECORD_FIELDS[-1]].stop)
 
         self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, (obs_size(n),), np.float32)
         self._n = n
-        self._q = np.array([self.scenario.q0])
-        self._qdot = np.array([self.scenario.qdot0])
+        #: The step's output buffers, reused every step; the state lives in them (``_q``, ``_qdot``).
+        self._buffers = new_record(1, n)
+        self._record = self._buffers.views()
+        self._work = workspace(n)
+        self._q, self._qdot = self._record.q, self._record.qdot
+        self._q[0], self._qdot[0] = self.scenario.q0, self.scenario.qdot0
         self._k = 0
         self._renderer: Any = None
 
@@ -233,13 +235,12 @@ class FFSMTrackEnv(gym.Env):
                              f"valid: {list(RESET_OPTIONS)}")
         q0, qdot0 = self.initial_state(options)
         super().reset(seed=seed)
-        self._q = np.array([q0])
-        self._qdot = np.array([qdot0])
+        self._q[0], self._qdot[0] = q0, qdot0
         self._k = 0
         if self.randomization is not None:
-            self._plant = self.sample_plant(self.np_random)
+            self.plant = self.sample_plant(self.np_random)
         obs = self._observe()
-        return obs, {"q": self._q[0], "qdot": self._qdot[0], "t": 0.0}
+        return obs, {"q": self._q[0].copy(), "qdot": self._qdot[0].copy(), "t": 0.0}
 
     def initial_state(self, options: Mapping[str, Any]) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """Return ``(q0, qdot0)`` from ``options["q"]``, ``options["qdot"]`` or the scenario's.
@@ -256,25 +257,22 @@ class FFSMTrackEnv(gym.Env):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         """Apply the normalized torque ``action`` for one step of ``dt``."""
         a = check_action(action, (self._n,))
-        record = np.empty((1, record_size(self._n)))
-        obs = np.empty((1, self.observation_space.shape[0]), np.float32)
-        saturated = np.empty((1, self._n), np.bool_)
         self._kbuf[0] = self._k
-        if not task_step(*self._plant, self._ref, self._table, self._constants, self._q, self._qdot,
-                         a.reshape(1, -1), self._kbuf, self.dt, self._method, self._draw_noise(), record, obs,
-                         saturated):
+        # The state is read from the record's buffers and the new one written into them.
+        if not task_step(self.plant, self.reference_table, self.task_constants, self._q, self._qdot,
+                         self._kbuf, a.reshape(1, -1), self._draw_noise(), self._record, self._work):
             raise ValueError(f"action must be finite, got {a}")
-        self._q, self._qdot = record[:, self._q_cols], record[:, self._qdot_cols]
         self._k += 1
-        row = record[0]
-        info = {name: row[cols] for name, cols in self._vector_fields}
-        tracking, torque, flag = row[self._scalar_cols].tolist()
-        bad = flag > 0.0
-        info.update({"t": self._k * self.dt, "saturated": saturated[0], "diverged": bad,
+        buf = self._buffers
+        vectors = buf.vectors[:, 0].copy()  # what the caller keeps: copies, one per buffer
+        info: dict[str, Any] = dict(zip(VECTOR_FIELDS, vectors, strict=True))
+        tracking, torque = buf.rewards[:, 0].tolist()
+        bad = bool(buf.diverged[0])
+        info.update({"t": self._k * self.dt, "saturated": buf.saturated[0].copy(), "diverged": bad,
                      REWARD_TERMS[0]: tracking, REWARD_TERMS[1]: torque})
         if self.render_mode == "human":
             self.render()
-        return obs[0], tracking + torque, bad, self._k >= self.max_steps, info
+        return buf.obs[0].copy(), tracking + torque, bad, self._k >= self.max_steps, info
 
     def sample_plant(self, rng: np.random.Generator) -> dynamics.PlantArrays:
         """Draw an episode's plant under ``randomization`` from ``rng`` and record its conditions."""
@@ -293,11 +291,11 @@ class FFSMTrackEnv(gym.Env):
         """The observation of the current state (measured, with noise) and reference."""
         self._kbuf[0] = self._k
         noise = self._draw_noise()
-        return observe(self._ref, self._table, self._kbuf, self.dt, self._q, self._qdot, noise)[0]
+        return observe(self.reference_table, self._kbuf, self.dt, self._q, self._qdot, noise)[0]
 
     def reference(self) -> np.ndarray:
         """Reference rows ``qr``, ``qr_dot``, ``qr_ddot`` ``(3, n)`` at the current time."""
-        return reference(self._ref, self.time)
+        return reference(self.reference_table.params, self.time)
 
     # ------------------------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
@@ -320,7 +318,14 @@ class FFSMTrackEnv(gym.Env):
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_renderer"] = None  # figures do not pickle
+        for name in ("_record", "_q", "_qdot"):  # views of the buffers: rebuilt on unpickling
+            state.pop(name)
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._record = self._buffers.views()
+        self._q, self._qdot = self._record.q, self._record.qdot
 
 
 def _resolve(name: str, value: Any, cls: type, default: bool = False) -> Any:
@@ -354,21 +359,3 @@ def _episode_steps(duration: float, dt: float) -> int:
         raise ValueError(f"duration must be a whole number of steps of dt={dt}, got {duration!r}")
     return steps
 
-
-def check_seed(name: str, seed: Any) -> int | None:
-    """Return ``seed`` as an int (or ``None``), or raise ``ValueError`` naming ``name``.
-
-    Gymnasium's seeding takes non-negative Python ints; numpy integers are converted.
-    """
-    if seed is None:
-        return None
-    if isinstance(seed, bool | np.bool_) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ValueError(f"{name} must be None or a non-negative integer, got {seed!r}")
-    return int(seed)
-
-
-def check_options(options: Any) -> dict[Any, Any]:
-    """Return a copy of the reset ``options`` mapping, or raise ``ValueError`` if it is not one."""
-    if not isinstance(options, Mapping):
-        raise ValueError(f"options must be None or a dict, got {options!r}")
-    return dict(options)

@@ -59,6 +59,10 @@ _TORQUE_UNITS: Final = {
     "torque_tv": "N m",
 }
 _TORQUE_CONVENTION: Final = "-"
+#: The tracking metrics, in table order (each per joint, in either convention).
+TRACKING_METRICS: Final = tuple(_TRACKING_UNITS["integral"])
+#: The torque metrics of :func:`metric_rows` (convention ``"-"``), in table order.
+TORQUE_METRICS: Final = tuple(_TORQUE_UNITS)
 # Relative tolerance for comparing window bounds with sample times (see module docstring).
 _TIME_RTOL: Final = 1e-9
 # Relative tolerance for the check that the spacing of ``t`` equals ``dt``.
@@ -101,7 +105,10 @@ class TorqueMetrics(NamedTuple):
 
 
 class MetricRow(NamedTuple):
-    """One tidy row of a metrics table.
+    """One tidy row of a metrics table, from :func:`metric_rows` to every CSV file of the project.
+
+    :func:`metric_rows` fills the metric fields; whoever ran the episode labels the row with
+    ``row._replace(policy=..., case=..., ...)``.
 
     Attributes:
         joint: Joint name, e.g. ``"q0"``.
@@ -111,6 +118,12 @@ class MetricRow(NamedTuple):
         window: ``"full"``, ``"pre"`` or ``"post"``.
         value: Metric value in ``unit``.
         unit: Unit string, e.g. ``"rad^2 s"``.
+        policy: The policy's label (``""`` until labelled).
+        case: The evaluation case, e.g. ``"time-varying"`` or a sweep point ``"amplitude=60"``.
+        episode: Episode index ``j`` within its run.
+        seed: The episode's seed.
+        steps: Steps the episode ran (its metrics cover the finite part of them).
+        diverged: Whether the episode ended by divergence.
 
     """
 
@@ -120,6 +133,12 @@ class MetricRow(NamedTuple):
     window: str
     value: float
     unit: str
+    policy: str = ""
+    case: str = ""
+    episode: int = 0
+    seed: int = 0
+    steps: int = 0
+    diverged: bool = False
 
 
 def tracking_metrics(

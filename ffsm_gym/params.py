@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Mapping, Sequence, Set
 from dataclasses import dataclass, replace
 from typing import Final
 
 import numpy as np
+
+from ffsm_gym.checks import as_vector, check_at_most, check_finite, check_nonnegative, check_positive
 
 #: Table 1 nominal bodies, ``(mass [kg], inertia about own CoM [kg m^2], length [m])``.
 TABLE1_BASE: Final = (65.0, 32.0, 1.20)
@@ -28,71 +29,6 @@ MAX_BODY_VALUE: Final = 1e30
 #: [rad, rad/s], noise std, reference values and derivatives, duration [s], reward weights. It keeps the
 #: float32 observation of any non-diverged state finite (float32 reaches 3.4e38, with room for noise).
 MAX_REPORTED: Final = 1e30
-
-
-def check_positive(name: str, value: float) -> float:
-    """Return ``value`` as float, or raise ``ValueError`` naming ``name`` unless finite and > 0."""
-    value = check_finite(name, value)
-    if value <= 0.0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
-    return value
-
-
-def check_nonnegative(name: str, value: float) -> float:
-    """Return ``value`` as float, or raise ``ValueError`` naming ``name`` unless finite and >= 0."""
-    value = check_finite(name, value)
-    if value < 0.0:
-        raise ValueError(f"{name} must be non-negative, got {value!r}")
-    return value
-
-
-def check_finite(name: str, value: float) -> float:
-    """Return ``value`` as float, or raise ``ValueError`` naming ``name`` unless a finite real.
-
-    Booleans and strings are not real numbers here (``float("1.5")`` and ``float(True)`` would hide a
-    wrong argument); numpy scalars and 0-d arrays are.
-    """
-    if isinstance(value, bool | np.bool_ | str | bytes):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    try:
-        out = float(value)
-    except OverflowError:  # an int beyond the float range
-        raise ValueError(f"{name} must be finite, got {value!r}") from None
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(out):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return out
-
-
-def check_at_most(name: str, value: float, bound: float) -> float:
-    """Return ``value``, or raise ``ValueError`` naming ``name`` if it exceeds ``bound``."""
-    if value > bound:
-        raise ValueError(f"{name} must be at most {bound:g}, got {value!r}")
-    return value
-
-
-def as_vector(name: str, value: float | Sequence[float], n: int | None = None) -> tuple[float, ...]:
-    """Return ``value`` as a tuple of finite floats; a scalar is broadcast to length ``n``.
-
-    Raises:
-        ValueError: naming ``name`` if an entry is not finite or the length is not ``n``.
-    """
-    if isinstance(value, numbers.Real):
-        if n is None:
-            raise ValueError(f"{name} must be a sequence, got the scalar {value!r}")
-        value = (value,) * n
-    # Iterable, but not a sequence of numbers: characters, bytes, dict keys, an unordered set.
-    if isinstance(value, str | bytes | Mapping | Set):
-        raise ValueError(f"{name} must be a number or a sequence of numbers, got {value!r}")
-    try:
-        items = tuple(value)
-    except TypeError:
-        raise ValueError(f"{name} must be a number or a sequence of numbers, got {value!r}") from None
-    out = tuple(check_finite(f"{name}[{i}]", v) for i, v in enumerate(items))
-    if n is not None and len(out) != n:
-        raise ValueError(f"{name} must have {n} entries (one per coordinate), got {len(out)}: {value!r}")
-    return out
 
 
 @dataclass(frozen=True)

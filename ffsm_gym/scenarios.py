@@ -49,14 +49,26 @@ class SinusoidalReference:
 
 
 @inline
+def reference_value(ref, t, r, j):
+    """Row ``r`` (0 ``qr`` [rad], 1 ``qr_dot`` [rad/s], 2 ``qr_ddot`` [rad/s^2]) of coordinate ``j``.
+
+    ``qr = offset + amplitude sin(frequency t + phase)`` and its analytic derivatives, for the
+    reference rows ``ref (4, n)`` at time ``t`` [s].
+    """
+    arg = ref[2, j] * t + ref[3, j]
+    if r == 0:
+        return ref[0, j] + ref[1, j] * np.sin(arg)
+    if r == 1:
+        return ref[1, j] * ref[2, j] * np.cos(arg)
+    return -ref[1, j] * ref[2, j] * ref[2, j] * np.sin(arg)
+
+
+@inline
 def reference_into(ref, t, out):
     """Write rows ``qr``, ``qr_dot``, ``qr_ddot`` ``(3, n)`` of the reference ``ref (4, n)`` at time ``t``."""
-    for j in range(ref.shape[1]):
-        arg = ref[2, j] * t + ref[3, j]
-        s, c = np.sin(arg), np.cos(arg)
-        out[0, j] = ref[0, j] + ref[1, j] * s
-        out[1, j] = ref[1, j] * ref[2, j] * c
-        out[2, j] = -ref[1, j] * ref[2, j] * ref[2, j] * s
+    for r in range(3):
+        for j in range(ref.shape[1]):
+            out[r, j] = reference_value(ref, t, r, j)
 
 
 @jit

@@ -1,7 +1,11 @@
 """The tracking task on top of the dynamics: observation layout, reward terms, termination.
 
-Batched functions (leading axis ``B``) shared by the single and the batched environment, so that the
-task is defined once.
+One compiled step (:func:`task_step`) serves the single and the batched environment, so the task is
+defined once. It reads as the task: saturate the command, integrate the plant, observe, score, check
+for divergence; each is a small inlined helper over named layouts (NamedTuples, which numba
+compiles): the plant (:class:`~ffsm_gym.dynamics.PlantArrays`), the reference
+(:class:`ReferenceTable`), the task's constants (:class:`TaskConstants`) and the outputs
+(:class:`StepRecord`).
 """
 
 from __future__ import annotations
@@ -12,18 +16,34 @@ from typing import Any, Final, NamedTuple
 import numba
 import numpy as np
 
-from ffsm_gym.dynamics import D0, Q0, SCRATCH_ROWS, STATE_Q, STATE_V, TAU, V0, inline, jit, step_one
-from ffsm_gym.params import MAX_REPORTED, check_at_most, check_nonnegative, check_positive
-from ffsm_gym.scenarios import reference, reference_into
+from ffsm_gym import dynamics
+from ffsm_gym.checks import check_at_most, check_nonnegative, check_positive
+from ffsm_gym.dynamics import (
+    D0,
+    NO_REFCOUNT,
+    Q0,
+    SCRATCH_ROWS,
+    STATE_Q,
+    STATE_V,
+    TAU,
+    V0,
+    PlantArrays,
+    inline,
+    jit,
+    kernel,
+    step_one,
+)
+from ffsm_gym.params import MAX_REPORTED
+from ffsm_gym.scenarios import reference, reference_value
 
-#: Names of the reward terms, in the order of the ``terms`` array of :func:`task_step`.
+#: Names of the reward terms (fields of :class:`StepRecord` and keys of the env's ``info``).
 REWARD_TERMS: Final = ("reward_tracking", "reward_torque")
 
 #: Observation fields in order, each ``n`` wide except ``t`` (1 wide).
 OBS_FIELDS: Final = ("q", "qdot", "qr", "qr_dot", "qr_ddot", "t")
 
 #: Longest accepted episode [steps] (1000 s at 1 ms): the reference table and the full-memory FOSMC
-#: history grow with it (about 72 and 48 MB per sub-environment here).
+#: history grow with it (about 72 and 48 MB per sub-environment).
 MAX_EPISODE_STEPS: Final = 1_000_000
 
 
@@ -31,7 +51,7 @@ def check_action(action: Any, shape: tuple[int, ...], name: str = "action") -> n
     """Return ``action`` as a float64 array of ``shape``, or raise ``ValueError`` naming ``name``.
 
     Integer and float arrays (and nested sequences of them) are accepted; booleans, complex numbers,
-    strings, objects and ragged nesting are not. Finiteness is the kernels' check (:func:`task_step`).
+    strings, objects and ragged nesting are not. Finiteness is the kernel's check (:func:`task_step`).
     """
     try:
         a = np.asarray(action)
@@ -46,6 +66,10 @@ def check_action(action: Any, shape: tuple[int, ...], name: str = "action") -> n
         with np.errstate(over="ignore"):
             return a.astype(np.float64)
     return a.astype(np.float64, copy=False)
+
+
+# --------------------------------------------------------------------------------------------------
+# Observation layout
 
 
 def obs_size(n: int) -> int:
@@ -65,7 +89,7 @@ class Observation(NamedTuple):
 
 
 def split_observation(obs: np.ndarray, n: int) -> Observation:
-    """Split an observation ``(..., 5 n + 1)`` into float64 fields.
+    """Split an observation ``(..., 5 n + 1)`` into float64 fields (views where the dtype allows).
 
     Raises:
         ValueError: if the last axis does not have ``5 n + 1`` entries.
@@ -75,6 +99,10 @@ def split_observation(obs: np.ndarray, n: int) -> Observation:
         raise ValueError(f"observation must have {obs_size(n)} entries on its last axis, got {obs.shape}")
     parts = [obs[..., i * n:(i + 1) * n] for i in range(5)]
     return Observation(*parts, obs[..., 5 * n])
+
+
+# --------------------------------------------------------------------------------------------------
+# Settings of the task
 
 
 @dataclass(frozen=True)
@@ -93,10 +121,6 @@ class RewardWeights:
             label = f"reward_weights.{name}"
             value = check_nonnegative(label, getattr(self, name))
             object.__setattr__(self, name, check_at_most(label, value, MAX_REPORTED))
-
-    def as_array(self) -> np.ndarray:
-        """Return the weights in :data:`REWARD_TERMS` order."""
-        return np.array([self.tracking, self.torque])
 
 
 @dataclass(frozen=True)
@@ -121,198 +145,291 @@ class DivergenceBounds:
                     raise ValueError(f"{name}[{j}] = {v!r} is outside the divergence bound {bound:g} "
                                      "(the episode would start diverged)")
 
-    def as_array(self) -> np.ndarray:
-        """Return ``[max_rate, max_angle]``."""
-        return np.array([self.max_rate, self.max_angle])
+
+class TaskConstants(NamedTuple):
+    """The task's constants as the kernel reads them (:func:`task_constants`)."""
+
+    torque_limit: np.ndarray  #: [N m] saturation level per coordinate ``(n,)``
+    w_tracking: float  #: [1/(rad^2 s)] weight of the tracking term
+    w_torque: float  #: [1/s] weight of the torque term
+    max_rate: float  #: [rad/s] divergence bound on every ``|qdot_j|``
+    max_angle: float  #: [rad] divergence bound on every ``|q_j|``
+    dt: float  #: [s] step
+    integrator: int  #: index in :data:`ffsm_gym.dynamics.INTEGRATORS` (0 explicit Euler, 1 RK4)
 
 
-#: Fields of a step record (:func:`task_step`'s float64 output), each ``n`` wide but the last three.
-RECORD_FIELDS: Final = ("q", "qdot", "tau", "tau_command", "disturbance", *REWARD_TERMS, "diverged")
+def task_constants(torque_limit: np.ndarray, weights: RewardWeights, bounds: DivergenceBounds, dt: float,
+                   integrator: str) -> TaskConstants:
+    """Pack the saturation [N m], reward weights, divergence bounds, step [s] and integrator name."""
+    return TaskConstants(np.ascontiguousarray(torque_limit, dtype=np.float64), float(weights.tracking),
+                         float(weights.torque), float(bounds.max_rate), float(bounds.max_angle), float(dt),
+                         dynamics.INTEGRATORS.index(integrator))
 
 
-def record_size(n: int) -> int:
-    """Width of a step record for ``n`` coordinates: ``5 n + 3``."""
-    return 5 * n + 3
+class ReferenceTable(NamedTuple):
+    """A sinusoidal reference and its values tabulated at ``t = k dt`` (:func:`reference_table`)."""
+
+    params: np.ndarray  #: rows offset [rad], amplitude [rad], frequency [rad/s], phase [rad] ``(4, n)``
+    table: np.ndarray  #: rows ``qr``, ``qr_dot``, ``qr_ddot`` at step ``k``, ``(n_steps + 1, 3, n)``
 
 
-def record_slices(n: int) -> dict[str, slice]:
-    """Map each :data:`RECORD_FIELDS` name to its columns in a step record.
-
-    ``q``, ``qdot``: true state after the step [rad, rad/s]; ``tau``: applied (saturated) torque [N m];
-    ``tau_command``: torque before saturation [N m]; ``disturbance``: ``d(t)`` at the start of the step
-    [N m]; the reward terms; ``diverged``: 1.0 if the state is non-finite or out of bounds, else 0.0.
-    """
-    out = {name: slice(i * n, (i + 1) * n) for i, name in enumerate(RECORD_FIELDS[:5])}
-    out.update({name: slice(5 * n + i, 5 * n + i + 1) for i, name in enumerate(RECORD_FIELDS[5:])})
-    return out
-
-
-def task_constants(tau_max: np.ndarray, weights: RewardWeights, bounds: DivergenceBounds) -> np.ndarray:
-    """Pack the saturation levels [N m], reward weights and divergence bounds for :func:`task_step`."""
-    return np.concatenate([tau_max, weights.as_array(), bounds.as_array()])
-
-
-def reference_table(ref: np.ndarray, n_steps: int, dt: float) -> np.ndarray:
-    """Tabulate the reference ``ref (4, n)`` at ``t = k dt``, ``k = 0..n_steps``: ``(n_steps + 1, 3, n)``.
+def reference_table(params: np.ndarray, n_steps: int, dt: float) -> ReferenceTable:
+    """Tabulate the reference ``params (4, n)`` at ``t = k dt``, ``k = 0 .. n_steps``.
 
     The kernels read the table instead of evaluating sines every step; it is computed by the same
     :func:`~ffsm_gym.scenarios.reference_into`, and past its end they evaluate the formula.
     """
-    return reference(ref, np.arange(n_steps + 1) * dt)
+    params = np.ascontiguousarray(params, dtype=np.float64)
+    return ReferenceTable(params, reference(params, np.arange(n_steps + 1) * dt))
+
+
+class StepRecord(NamedTuple):
+    """What one step of ``B`` environments produces (every field's leading axis is ``B``).
+
+    The fields are views of :class:`RecordBuffers` (:func:`new_record`), so that a step's outputs are
+    a few contiguous arrays.
+    """
+
+    q: np.ndarray  #: [rad] true angles after the step ``(B, n)``
+    qdot: np.ndarray  #: [rad/s] true rates after the step ``(B, n)``
+    tau: np.ndarray  #: [N m] applied (saturated) torque, held over the step ``(B, n)``
+    tau_command: np.ndarray  #: [N m] commanded torque before saturation ``(B, n)``
+    disturbance: np.ndarray  #: [N m] ``d(t)`` at the start of the step ``(B, n)``
+    reward_tracking: np.ndarray  #: the tracking reward term ``(B,)``
+    reward_torque: np.ndarray  #: the torque reward term ``(B,)``
+    diverged: np.ndarray  #: bool ``(B,)``: the new state is non-finite or out of bounds
+    saturated: np.ndarray  #: bool ``(B, n)``: the command was clipped
+    obs: np.ndarray  #: float32 ``(B, 5 n + 1)``: the new (measured) observation
+
+
+#: The fields of :class:`StepRecord` that are ``(B, n)`` physical vectors, in ``info`` order.
+VECTOR_FIELDS: Final = ("q", "qdot", "tau", "tau_command", "disturbance")
+
+
+class RecordBuffers(NamedTuple):
+    """The arrays behind a :class:`StepRecord`, field-major so that every field is a contiguous view."""
+
+    vectors: np.ndarray  #: float64 ``(5, B, n)``: the :data:`VECTOR_FIELDS`
+    rewards: np.ndarray  #: float64 ``(2, B)``: the :data:`REWARD_TERMS`
+    diverged: np.ndarray  #: bool ``(B,)``
+    saturated: np.ndarray  #: bool ``(B, n)``
+    obs: np.ndarray  #: float32 ``(B, 5 n + 1)``
+
+    def views(self) -> StepRecord:
+        """The :class:`StepRecord` of these buffers."""
+        v, r = self.vectors, self.rewards
+        return StepRecord(v[0], v[1], v[2], v[3], v[4], r[0], r[1], self.diverged, self.saturated, self.obs)
+
+
+def new_record(b: int, n: int) -> RecordBuffers:
+    """Uninitialized output buffers of :func:`task_step` for ``b`` environments of ``n`` coordinates."""
+    return RecordBuffers(np.empty((len(VECTOR_FIELDS), b, n)), np.empty((len(REWARD_TERMS), b)),
+                         np.empty(b, np.bool_), np.empty((b, n), np.bool_),
+                         np.empty((b, obs_size(n)), np.float32))
+
+
+class Workspace(NamedTuple):
+    """Scratch arrays of the kernels, one set per parallel chunk (:func:`workspace`)."""
+
+    w: np.ndarray  #: ``(chunks, SCRATCH_ROWS, n)``: the integrator's rows (:mod:`ffsm_gym.dynamics`)
+    m: np.ndarray  #: ``(chunks, n, n)``: the mass matrix and its Cholesky factor
+
+
+def workspace(n: int, chunks: int = 1) -> Workspace:
+    """Scratch arrays for :func:`task_step` on ``n`` coordinates, split in ``chunks`` parallel chunks."""
+    return Workspace(np.empty((chunks, SCRATCH_ROWS, n)), np.empty((chunks, n, n)))
+
+
+# --------------------------------------------------------------------------------------------------
+# The kernels: one environment's step from small inlined parts
 
 
 @inline
-def _observe_into(ref, table, k, dt, q, q_col, qdot, v_col, noise, i, out):
-    """Write observation ``i`` ``[q + noise, qdot + noise, qr, qr_dot, qr_ddot, t]`` into ``out[i]``.
+def _saturate(c, action, i, w, out):
+    """``tau_j = clip(a_j tau_max_j, -tau_max_j, tau_max_j)``, the actuator saturation, into ``w[TAU]``."""
+    for j in range(w.shape[1]):
+        limit = c.torque_limit[j]
+        command = action[i, j] * limit
+        tau = min(max(command, -limit), limit)
+        out.tau_command[i, j] = command
+        out.tau[i, j] = tau
+        out.saturated[i, j] = abs(command) > limit
+        w[TAU, j] = tau
 
-    The state is read from ``q[i, q_col:q_col + n]`` and ``qdot[i, v_col:v_col + n]``.
+
+@inline
+def _integrate(plant, c, q, qdot, k, i, w, m, out):
+    """Advance environment ``i`` from ``(q[i], qdot[i])`` one step with ``w[TAU]`` held; store the state.
+
+    The state is read whole before the new one is written, so ``out.q`` may be ``q`` itself.
     """
-    n = noise.shape[2]
+    for j in range(w.shape[1]):
+        w[Q0, j] = q[i, j]
+        w[V0, j] = qdot[i, j]
+    step_one(plant, i, k * c.dt, c.dt, c.integrator, w, m)
+    for j in range(w.shape[1]):
+        out.q[i, j] = w[STATE_Q, j]
+        out.qdot[i, j] = w[STATE_V, j]
+        out.disturbance[i, j] = w[D0, j]
+
+
+@inline
+def _reference_value(ref, k, dt, r, j):
+    """Row ``r`` (0 ``qr``, 1 ``qr_dot``, 2 ``qr_ddot``) of coordinate ``j`` at step ``k``."""
+    if k < ref.table.shape[0]:
+        return ref.table[k, r, j]
+    return reference_value(ref.params, k * dt, r, j)  # past the table's end: the formula
+
+
+@inline
+def _observe_into(ref, k, dt, q, qdot, noise, i, obs):
+    """``obs[i] = [q[i] + noise, qdot[i] + noise, qr, qr_dot, qr_ddot, t]`` at step ``k`` (time ``k dt``)."""
+    n = q.shape[1]
     for j in range(n):
-        out[i, j] = q[i, q_col + j] + noise[i, 0, j]
-        out[i, n + j] = qdot[i, v_col + j] + noise[i, 1, j]
-    if k < table.shape[0]:
+        obs[i, j] = q[i, j] + noise[i, 0, j]
+        obs[i, n + j] = qdot[i, j] + noise[i, 1, j]
         for r in range(3):
-            for j in range(n):
-                out[i, (2 + r) * n + j] = table[k, r, j]
-    else:
-        rows = np.empty((3, n))
-        reference_into(ref, k * dt, rows)
-        for r in range(3):
-            for j in range(n):
-                out[i, (2 + r) * n + j] = rows[r, j]
-    out[i, 5 * n] = k * dt
+            obs[i, (2 + r) * n + j] = _reference_value(ref, k, dt, r, j)
+    obs[i, 5 * n] = k * dt
+
+
+@inline
+def _score(ref, c, k, i, out):
+    """The reward terms of the step that ended at step ``k``: tracking (true error) and torque effort."""
+    track = 0.0
+    effort = 0.0
+    for j in range(out.q.shape[1]):
+        e = out.q[i, j] - _reference_value(ref, k, c.dt, 0, j)  # the true error, float64 reference
+        track += e * e
+        u = out.tau[i, j] / c.torque_limit[j]
+        effort += u * u
+    out.reward_tracking[i] = -c.w_tracking * c.dt * track
+    out.reward_torque[i] = -c.w_torque * c.dt * effort
+
+
+@inline
+def _diverged(c, out, i):
+    """Whether the new state of environment ``i`` is non-finite or outside the divergence bounds."""
+    for j in range(out.q.shape[1]):
+        # not (a <= b) is True for NaN too
+        if not (abs(out.q[i, j]) <= c.max_angle) or not (abs(out.qdot[i, j]) <= c.max_rate):
+            return True
+    return False
+
+
+@inline
+def _step_env(plant, ref, c, q, qdot, k, action, noise, out, i, w, m):
+    """:func:`task_step` for environment ``i``: saturate, integrate, observe, score, check."""
+    _saturate(c, action, i, w, out)
+    _integrate(plant, c, q, qdot, k[i], i, w, m, out)
+    _observe_into(ref, k[i] + 1, c.dt, out.q, out.qdot, noise, i, out.obs)
+    _score(ref, c, k[i] + 1, i, out)
+    out.diverged[i] = _diverged(c, out, i)
+
+
+@inline
+def _all_finite(x):
+    """Whether every entry of the 2-D array ``x`` is finite."""
+    for i in range(x.shape[0]):
+        for j in range(x.shape[1]):
+            if not np.isfinite(x[i, j]):
+                return False
+    return True
+
+
+@kernel
+def _step_range(plant, ref, c, q, qdot, k, action, noise, out, start, stop, w, m):
+    """:func:`_step_env` for environments ``start .. stop - 1`` with the work arrays ``w``, ``m``.
+
+    A compiled call, not inlined: numba's parallel loops lose writes through arrays held in tuples
+    when the body is inlined into the loop, and keep them through a call.
+    """
+    for i in range(start, stop):
+        _step_env(plant, ref, c, q, qdot, k, action, noise, out, i, w, m)
+
+
+# The entry points take flat arguments and build the layouts inside: numba types every argument at
+# every call, and typing a NamedTuple costs about 4 us, against 0.04 us for an array (measured).
+
+
+@kernel
+def _task_step_flat(coupling, inertia, friction, disturbance, ref_params, ref_table, torque_limit, w_tracking,
+                    w_torque, max_rate, max_angle, dt, integrator, q, qdot, k, action, noise, q_new, qdot_new,
+                    tau, tau_command, dist, r_tracking, r_torque, diverged, saturated, obs, w, m, n_chunks):
+    if not _all_finite(action):
+        return False
+    plant = PlantArrays(coupling, inertia, friction, disturbance)
+    ref = ReferenceTable(ref_params, ref_table)
+    c = TaskConstants(torque_limit, w_tracking, w_torque, max_rate, max_angle, dt, integrator)
+    out = StepRecord(q_new, qdot_new, tau, tau_command, dist, r_tracking, r_torque, diverged, saturated, obs)
+    _step_range(plant, ref, c, q, qdot, k, action, noise, out, 0, q.shape[0], w[0], m[0])
+    return True
+
+
+@numba.njit(cache=True, fastmath=False, nogil=True, parallel=True, **NO_REFCOUNT)
+def _task_step_parallel_flat(coupling, inertia, friction, disturbance, ref_params, ref_table, torque_limit,
+                             w_tracking, w_torque, max_rate, max_angle, dt, integrator, q, qdot, k, action,
+                             noise, q_new, qdot_new, tau, tau_command, dist, r_tracking, r_torque, diverged,
+                             saturated, obs, w, m, n_chunks):
+    if not _all_finite(action):
+        return False
+    plant = PlantArrays(coupling, inertia, friction, disturbance)
+    ref = ReferenceTable(ref_params, ref_table)
+    c = TaskConstants(torque_limit, w_tracking, w_torque, max_rate, max_angle, dt, integrator)
+    out = StepRecord(q_new, qdot_new, tau, tau_command, dist, r_tracking, r_torque, diverged, saturated, obs)
+    nb = q.shape[0]
+    chunks = max(1, min(nb, n_chunks))
+    for chunk in numba.prange(chunks):
+        _step_range(plant, ref, c, q, qdot, k, action, noise, out, chunk * nb // chunks,
+                    (chunk + 1) * nb // chunks, w[chunk], m[chunk])
+    return True
+
+
+def task_step(plant: PlantArrays, ref: ReferenceTable, c: TaskConstants, q: np.ndarray, qdot: np.ndarray,
+              k: np.ndarray, action: np.ndarray, noise: np.ndarray, out: StepRecord, work: Workspace,
+              parallel: bool = False) -> bool:
+    """Saturate, integrate one step, observe, score and check ``B`` environments at once.
+
+    Args:
+        plant: the plants, :class:`~ffsm_gym.dynamics.PlantArrays` with batch ``B``.
+        ref: the reference, shared by the environments (:class:`ReferenceTable`).
+        c: :class:`TaskConstants`.
+        q: angles before the step [rad], ``(B, n)`` (may be ``out.q``).
+        qdot: rates before the step [rad/s], ``(B, n)`` (may be ``out.qdot``).
+        k: step index of each environment before the step, int ``(B,)``; time is ``k dt``.
+        action: normalized torque command ``tau / tau_max``, ``(B, n)``.
+        noise: measurement noise on the new observation's ``q`` and ``qdot``, ``(B, 2, n)``.
+        out: the outputs (:meth:`RecordBuffers.views` of :func:`new_record`).
+        work: scratch arrays (:func:`workspace`); with ``parallel``, one chunk of the batch per set.
+        parallel: split the batch over numba's threads, one chunk per set of ``work``.
+
+    Returns:
+        ``False``, with nothing written, if an action is not finite; else ``True``.
+    """
+    entry = _task_step_parallel_flat if parallel else _task_step_flat
+    return entry(*plant, *ref, *c, q, qdot, k, action, noise, *out, *work, work.w.shape[0])
 
 
 @jit
-def observe(ref, table, k, dt, q, qdot, noise):
-    """Return float32 observations ``(B, 5 n + 1)``.
+def _observe_kernel(ref, k, dt, q, qdot, noise):
+    nb, n = q.shape
+    obs = np.empty((nb, 5 * n + 1), dtype=np.float32)
+    for i in range(nb):
+        _observe_into(ref, k[i], dt, q, qdot, noise, i, obs)
+    return obs
+
+
+def observe(ref: ReferenceTable, k: np.ndarray, dt: float, q: np.ndarray, qdot: np.ndarray,
+            noise: np.ndarray) -> np.ndarray:
+    """Return float32 observations ``(B, 5 n + 1)`` of the states ``q``, ``qdot`` at steps ``k``.
 
     Args:
-        ref: sinusoidal reference rows ``(4, n)`` (:meth:`ffsm_gym.scenarios.SinusoidalReference.as_array`).
-        table: :func:`reference_table` of ``ref``.
+        ref: the reference.
         k: step index of each environment, int ``(B,)``; time is ``k dt``.
         dt: step [s].
         q: true angles [rad], ``(B, n)``.
         qdot: true rates [rad/s], ``(B, n)``.
         noise: measurement noise added to ``q`` and ``qdot``, ``(B, 2, n)``.
     """
-    nb, n = q.shape
-    out = np.empty((nb, 5 * n + 1), dtype=np.float32)
-    for i in range(nb):
-        _observe_into(ref, table, k[i], dt, q, 0, qdot, 0, noise, i, out)
-    return out
+    return _observe_kernel(ref, k, dt, q, qdot, noise)
 
-
-@inline
-def _task_one(a, inertia, friction, dist, ref, table, constants, q, qdot, action, k, dt, method, noise,
-              record, obs, saturated, i, w, m):
-    """:func:`task_step` for environment ``i``; ``w``, ``m`` are the work arrays of ``step_one``."""
-    n = q.shape[1]
-    w_track, w_torque = constants[n], constants[n + 1]
-    max_rate, max_angle = constants[n + 2], constants[n + 3]
-    for j in range(n):
-        cmd = action[i, j] * constants[j]
-        tau = min(max(cmd, -constants[j]), constants[j])  # the actuator saturation
-        saturated[i, j] = abs(cmd) > constants[j]
-        record[i, 2 * n + j] = w[TAU, j] = tau
-        record[i, 3 * n + j] = cmd
-        w[Q0, j] = q[i, j]
-        w[V0, j] = qdot[i, j]
-    step_one(a, inertia, friction, dist, i, k * dt, dt, method, w, m)
-    track = 0.0
-    effort = 0.0
-    bad = False
-    for j in range(n):
-        qj, vj = w[STATE_Q, j], w[STATE_V, j]
-        record[i, j] = qj
-        record[i, n + j] = vj
-        record[i, 4 * n + j] = w[D0, j]
-        u = w[TAU, j] / constants[j]
-        effort += u * u
-        # not (a <= b) is True for NaN too
-        if not (abs(qj) <= max_angle) or not (abs(vj) <= max_rate):
-            bad = True
-    _observe_into(ref, table, k + 1, dt, record, 0, record, n, noise, i, obs)
-    for j in range(n):
-        e = record[i, j] - _reference_value(ref, table, k + 1, dt, j)  # true error, float64 reference
-        track += e * e
-    record[i, 5 * n] = -w_track * dt * track
-    record[i, 5 * n + 1] = -w_torque * dt * effort
-    record[i, 5 * n + 2] = 1.0 if bad else 0.0
-
-
-@inline
-def _reference_value(ref, table, k, dt, j):
-    """``qr_j`` at step ``k`` (from the table, or the formula past its end)."""
-    if k < table.shape[0]:
-        return table[k, 0, j]
-    return ref[0, j] + ref[1, j] * np.sin(ref[2, j] * k * dt + ref[3, j])
-
-
-@inline
-def _all_finite(x):
-    for v in x.ravel():
-        if not np.isfinite(v):
-            return False
-    return True
-
-
-@jit
-def task_step(plant_coupling, plant_inertia, plant_friction, plant_disturbance, ref, table, constants,
-              q, qdot, action, k, dt, method, noise, record, obs, saturated):
-    """Saturate, integrate one step, observe, score and check ``B`` environments at once.
-
-    Args:
-        plant_coupling: :attr:`ffsm_gym.dynamics.PlantArrays.coupling`.
-        plant_inertia: :attr:`ffsm_gym.dynamics.PlantArrays.inertia`.
-        plant_friction: :attr:`ffsm_gym.dynamics.PlantArrays.friction`.
-        plant_disturbance: :attr:`ffsm_gym.dynamics.PlantArrays.disturbance`.
-        ref: reference rows ``(4, n)``, shared by the environments.
-        table: :func:`reference_table` of ``ref``.
-        constants: :func:`task_constants`: saturation [N m] ``(n,)``, reward weights ``(2,)``,
-            ``[max_rate, max_angle]``.
-        q: angles before the step [rad], ``(B, n)``.
-        qdot: rates before the step [rad/s], ``(B, n)``.
-        action: normalized torque command, ``(B, n)``.
-        k: step index of each environment before the step, int ``(B,)``; time is ``k dt``.
-        dt: step [s].
-        method: 0 explicit Euler, 1 RK4.
-        noise: measurement noise on the new observation, ``(B, 2, n)``.
-        record: output, the step record ``(B, 5 n + 3)`` (:func:`record_slices`).
-        obs: output, the new observations, float32 ``(B, 5 n + 1)``.
-        saturated: output, whether each torque command was clipped, bool ``(B, n)``.
-
-    Returns:
-        ``False``, with nothing written, if an action is not finite; else ``True``.
-    """
-    if not _all_finite(action):
-        return False
-    nb, n = q.shape
-    m = np.empty((n, n))
-    w = np.empty((SCRATCH_ROWS, n))
-    for i in range(nb):
-        _task_one(plant_coupling, plant_inertia, plant_friction, plant_disturbance, ref, table, constants,
-                  q, qdot, action, k[i], dt, method, noise, record, obs, saturated, i, w, m)
-    return True
-
-
-#: Batch size from which :func:`task_step_parallel` spreads the batch over the cores.
-PARALLEL_MIN_BATCH: Final = 64
-
-
-@numba.njit(cache=True, nogil=True, parallel=True)
-def task_step_parallel(plant_coupling, plant_inertia, plant_friction, plant_disturbance, ref, table,
-                       constants, q, qdot, action, k, dt, method, noise, record, obs, saturated, n_chunks):
-    """:func:`task_step` with the batch split in ``n_chunks`` chunks over the CPU cores (large batches)."""
-    if not _all_finite(action):
-        return False
-    nb, n = q.shape
-    n_chunks = max(1, min(nb, n_chunks))
-    for c in numba.prange(n_chunks):
-        m = np.empty((n, n))
-        w = np.empty((SCRATCH_ROWS, n))
-        for i in range(c * nb // n_chunks, (c + 1) * nb // n_chunks):
-            _task_one(plant_coupling, plant_inertia, plant_friction, plant_disturbance, ref, table, constants,
-                      q, qdot, action, k[i], dt, method, noise, record, obs, saturated, i, w, m)
-    return True

@@ -6,7 +6,7 @@ Each sub-environment behaves exactly like a single ``FFSMTrackEnv`` seeded with 
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Final
 
 import numba
 import numpy as np
@@ -15,18 +15,31 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ffsm_gym import dynamics
-from ffsm_gym.env import FFSMTrackEnv, check_options, check_seed
+from ffsm_gym.checks import check_options, check_seed
+from ffsm_gym.env import FFSMTrackEnv
 from ffsm_gym.task import (
-    PARALLEL_MIN_BATCH,
-    RECORD_FIELDS,
     REWARD_TERMS,
+    VECTOR_FIELDS,
     check_action,
+    new_record,
     observe,
-    record_size,
-    record_slices,
     task_step,
-    task_step_parallel,
+    workspace,
 )
+
+#: Batch size from which :meth:`FFSMTrackVectorEnv.step` may spread the batch over numba's threads
+#: (below it the threads' start-up costs more than they save; ``docs/performance.md``).
+PARALLEL_MIN_BATCH: Final = 128
+#: Whether batches of at least :data:`PARALLEL_MIN_BATCH` spread over the threads by default.
+PARALLEL_DEFAULT: Final = True
+
+
+def _check_parallel(parallel: bool | None) -> bool:
+    if parallel is None:
+        return PARALLEL_DEFAULT
+    if not isinstance(parallel, bool):
+        raise ValueError(f"parallel must be None or a bool, got {parallel!r}")
+    return parallel
 
 
 class FFSMTrackVectorEnv(VectorEnv):
@@ -42,6 +55,9 @@ class FFSMTrackVectorEnv(VectorEnv):
             finished sub-environment resets on the following ``step``, ignoring that action) or
             ``AutoresetMode.SAME_STEP`` (it resets at once; ``infos["final_obs"]`` and
             ``infos["final_info"]`` hold the last observation and info of the finished episode).
+        parallel: spread batches of at least :data:`PARALLEL_MIN_BATCH` over numba's threads
+            (``numba.set_num_threads``); ``None`` (default) takes :data:`PARALLEL_DEFAULT`. The results
+            are the same either way (each sub-environment is computed alone).
         **env_kwargs: keywords of :class:`~ffsm_gym.env.FFSMTrackEnv`.
 
     ``infos`` holds every key of the single env's ``info`` as an array over sub-environments.
@@ -50,7 +66,8 @@ class FFSMTrackVectorEnv(VectorEnv):
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int, max_episode_steps: int | None = None,
-                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, **env_kwargs: Any) -> None:
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, parallel: bool | None = None,
+                 **env_kwargs: Any) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if env_kwargs.get("render_mode") is not None:
@@ -83,21 +100,19 @@ class FFSMTrackVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         n, b = self.template.chain.n_dof, self.num_envs
         self._n = n
-        self._plant = dynamics.stack_plants([self.template._plant] * b)
-        #: Chunks of the batch for the multi-core kernel, or 0 for the single-threaded kernel: below
-        #: PARALLEL_MIN_BATCH the thread start-up (and, on a loaded machine, spinning threads) costs
-        #: more than the physics.
-        self._n_chunks = 4 * numba.get_num_threads() if b >= PARALLEL_MIN_BATCH else 0
+        self._plant = dynamics.stack_plants([self.template.plant] * b)
+        self._parallel = _check_parallel(parallel) and b >= PARALLEL_MIN_BATCH
+        # Four chunks per thread balance the load; one set of work arrays per chunk.
+        self._work = workspace(n, 4 * numba.config.NUMBA_NUM_THREADS if self._parallel else 1)
         self._same_step = mode == AutoresetMode.SAME_STEP
         self._zero_noise = np.zeros((b, 2, n))
-        self._record_width = record_size(n)
-        self._q = np.tile(self.template._q, (b, 1))
-        self._qdot = np.tile(self.template._qdot, (b, 1))
+        self._q = np.tile(self.template.scenario.q0, (b, 1))
+        self._qdot = np.tile(self.template.scenario.qdot0, (b, 1))
         self._k = np.zeros(b, dtype=np.int64)
         self._obs = np.zeros((b, *self.single_observation_space.shape), np.float32)
         self._needs_reset = np.zeros(b, dtype=bool)
         self._rngs = [seeding.np_random()[0] for _ in range(b)]
-        self._cols = record_slices(n)
+        #: Each sub-environment's unknown dynamics and disturbance of its current episode.
         self.conditions: list[tuple[Any, Any]] = [self.template.episode_conditions] * b
 
     # ------------------------------------------------------------------------------------------
@@ -149,9 +164,8 @@ class FFSMTrackVectorEnv(VectorEnv):
                 for field, value in zip(self._plant, row, strict=True):
                     field[i] = value[0]
                 self.conditions[i] = self.template.episode_conditions
-        tpl = self.template
-        self._obs[idx] = observe(tpl._ref, tpl._table, self._k[idx], self.dt, self._q[idx], self._qdot[idx],
-                                 self._noise(idx))
+        self._obs[idx] = observe(self.template.reference_table, self._k[idx], self.dt, self._q[idx],
+                                 self._qdot[idx], self._noise(idx))
 
     def _noise(self, idx: np.ndarray) -> np.ndarray:
         """Measurement noise ``(len(idx), 2, n)``, each row from its sub-environment's RNG."""
@@ -171,26 +185,20 @@ class FFSMTrackVectorEnv(VectorEnv):
             noise = np.zeros_like(noise)
             active = np.flatnonzero(~resetting)
             noise[active] = self._noise(active)
-        record = np.empty((self.num_envs, self._record_width))
-        obs = np.empty_like(self._obs)
-        saturated = np.empty((self.num_envs, self._n), np.bool_)
+        out = new_record(self.num_envs, self._n).views()
         tpl = self.template
-        args = (*self._plant, tpl._ref, tpl._table, tpl._constants, self._q, self._qdot, a, self._k, self.dt,
-                tpl._method, noise, record, obs, saturated)
-        ok = task_step_parallel(*args, self._n_chunks) if self._n_chunks else task_step(*args)
-        if not ok:
+        if not task_step(self._plant, tpl.reference_table, tpl.task_constants, self._q, self._qdot,
+                         self._k, a, noise, out, self._work, self._parallel):
             i = int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])
             raise ValueError(f"actions must be finite, got {a[i]} for sub-environment {i}")
-        cols = self._cols
-        # The record's columns become the new state: _reset_envs copies before writing into them.
-        self._q, self._qdot, self._obs = record[:, cols["q"]], record[:, cols["qdot"]], obs
+        # The record's arrays become the new state: _reset_envs copies before writing into them.
+        self._q, self._qdot, self._obs = out.q, out.qdot, out.obs
         self._k += 1
-        infos: dict[str, Any] = {name: record[:, cols[name]] for name in RECORD_FIELDS[:5]}
-        tracking, effort, flag = record[:, cols[REWARD_TERMS[0]].start:].T
-        terminated = flag > 0.0
-        infos.update({"t": self._k * self.dt, "saturated": saturated, "diverged": terminated,
-                      REWARD_TERMS[0]: tracking, REWARD_TERMS[1]: effort})
-        rewards = tracking + effort
+        infos: dict[str, Any] = {name: getattr(out, name) for name in VECTOR_FIELDS}
+        terminated = out.diverged
+        infos.update({"t": self._k * self.dt, "saturated": out.saturated, "diverged": terminated,
+                      REWARD_TERMS[0]: out.reward_tracking, REWARD_TERMS[1]: out.reward_torque})
+        rewards = out.reward_tracking + out.reward_torque
         truncated = self._k >= self.max_steps
         if any_resetting:  # NEXT_STEP: these finished last step; reset them instead of stepping
             idx = np.flatnonzero(resetting)
@@ -201,7 +209,7 @@ class FFSMTrackVectorEnv(VectorEnv):
         done = terminated | truncated
         if self._same_step:
             if done.any():
-                infos["final_obs"], infos["_final_obs"] = obs.copy(), done
+                infos["final_obs"], infos["_final_obs"] = out.obs.copy(), done
                 infos["final_info"] = {k: v.copy() for k, v in infos.items() if not k.startswith("final")}
                 infos["_final_info"] = done
                 self._reset_envs(np.flatnonzero(done), tpl.scenario.q0, tpl.scenario.qdot0)

@@ -12,8 +12,7 @@ pytest.importorskip("stable_baselines3")
 import torch  # noqa: E402
 
 import ffsm_gym  # noqa: E402, F401
-from agents.policy import DEFAULT_MODEL, load_policy  # noqa: E402
-from agents.residual import ResidualConfig, ResidualTrackEnv  # noqa: E402
+from agents import ResidualConfig, ResidualTrackEnv, load_policy, shipped_model  # noqa: E402
 from agents.training import TrainSettings, train  # noqa: E402
 from agents.vec_env import ResidualVecEnv  # noqa: E402
 from baselines import make_controller  # noqa: E402
@@ -116,7 +115,7 @@ def test_tiny_training_run_saves_and_reloads(tiny_run):
     assert (tiny_run / "eval" / "evaluations.npz").is_file()
     assert json.loads((tiny_run / "train_time.json").read_text())["timesteps"] == 256
     env = gym.make("FFSMTrack-v0", duration=DURATION)
-    policy = load_policy(tiny_run / "final", env)
+    policy = load_policy(env, tiny_run / "final")
     obs, _ = env.reset(seed=0)
     action, state = policy.predict(obs, episode_start=np.array([True]))
     assert action.shape == (3,) and state is None
@@ -125,7 +124,7 @@ def test_tiny_training_run_saves_and_reloads(tiny_run):
 def test_policy_on_the_plain_env_equals_the_training_interface(tiny_run):
     """ResidualPolicy (1 ms, for evaluation) and ResidualTrackEnv + model (training) agree."""
     env = gym.make("FFSMTrack-v0", duration=DURATION)
-    policy = load_policy(tiny_run / "final", env)
+    policy = load_policy(env, tiny_run / "final")
     with torch.no_grad():  # make the residual clearly non-zero
         policy.model.policy.action_net.bias.fill_(0.4)
     obs, _ = env.reset(seed=0)
@@ -148,9 +147,9 @@ def test_policy_on_the_plain_env_equals_the_training_interface(tiny_run):
 
 
 def test_shipped_model_loads_and_runs_an_episode():
-    assert DEFAULT_MODEL.is_dir(), f"the shipped model {DEFAULT_MODEL} is missing"
+    assert shipped_model().is_dir()
     env = gym.make("FFSMTrack-v0", duration=DURATION)
-    policy = load_policy(DEFAULT_MODEL, env)
+    policy = load_policy(env)
     obs, _ = env.reset(seed=0)
     for k in range(300):
         action, _ = policy.predict(obs, episode_start=np.array([k == 0]))
@@ -166,15 +165,15 @@ def test_corrupted_model_file_names_the_file(tiny_run, tmp_path):
     shutil.copytree(tiny_run / "final", bad)
     (bad / "model.zip").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="model.zip"):
-        load_policy(bad, gym.make("FFSMTrack-v0"))
+        load_policy(gym.make("FFSMTrack-v0"), bad)
     (bad / "config.json").write_text("{")
     with pytest.raises(ValueError, match="config.json"):
-        load_policy(bad, gym.make("FFSMTrack-v0"))
+        load_policy(gym.make("FFSMTrack-v0"), bad)
     (bad / "vecnormalize.pkl").unlink()
     with pytest.raises(FileNotFoundError, match="vecnormalize.pkl"):
-        load_policy(bad, gym.make("FFSMTrack-v0"))
+        load_policy(gym.make("FFSMTrack-v0"), bad)
     with pytest.raises(FileNotFoundError, match="no agent directory"):
-        load_policy(tmp_path / "nowhere", gym.make("FFSMTrack-v0"))
+        load_policy(gym.make("FFSMTrack-v0"), tmp_path / "nowhere")
 
 
 @pytest.mark.parametrize(

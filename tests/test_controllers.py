@@ -19,18 +19,11 @@ import numpy as np
 import pytest
 
 import ffsm_gym  # noqa: F401 - registers FFSMTrack-v0
-from baselines.controllers import (
-    CONTROLLERS,
-    FOSMC,
-    FOSMC_DEFAULT_MEMORY,
-    LSMC,
-    LnSMC,
-    TDLnSMC,
-    make_controller,
-)
+from baselines import CONTROLLERS, make_controller
+from baselines.controllers import FOSMC, FOSMC_DEFAULT_MEMORY, LSMC, LnSMC, TDLnSMC
 from baselines.gains import PRESETS, FOSMCGains, LnSMCGains, LSMCGains, TDLnSMCGains
 from baselines.surfaces import LogarithmicSurface, TimeDelaySurface
-from ffsm_gym.evaluation import run_episodes
+from ffsm_lab.rollout import run_episodes
 
 N = 3
 DT = 1e-3

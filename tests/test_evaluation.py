@@ -7,20 +7,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from baselines import make_controller
-from ffsm_gym import evaluation as ev
+from baselines import CONTROLLERS, make_controller
 from ffsm_gym.env import FFSMTrackEnv
-from ffsm_gym.metrics import CONVENTIONS
+from ffsm_gym.metrics import CONVENTIONS, TORQUE_METRICS
 from ffsm_gym.params import Disturbance
 from ffsm_gym.scenarios import reference
 from ffsm_gym.task import DivergenceBounds
+from ffsm_lab import evaluate as ev
+from ffsm_lab import records, registry, rollout, tables
 
 SHORT = {"duration": 0.5}
 JOINTS = ("q0", "q1", "q2")
 
 
 def tdlnsmc(venv):
-    return ev.make_policy("tdlnsmc", venv, "paper-high")
+    return registry.make_policy("tdlnsmc", venv, "paper-high")
 
 
 class NaNPredictor:
@@ -42,7 +43,7 @@ class NaNPredictor:
 
 def test_rows_for_each_joint_metric_convention_and_window():
     kwargs = {**SHORT, "disturbance": Disturbance(onset=0.25)}
-    res = ev.run_episodes(tdlnsmc, kwargs, n_episodes=2, seed=0)
+    res = rollout.run_episodes(tdlnsmc, kwargs, n_episodes=2, seed=0)
     assert list(res.steps) == [500, 500] and not res.diverged.any()
     assert res.onset == 0.25 and set(res.trajectories) == {0}
     keys = {(r.episode, r.joint, r.metric, r.convention, r.window) for r in res.rows}
@@ -52,7 +53,7 @@ def test_rows_for_each_joint_metric_convention_and_window():
                 for conv in CONVENTIONS:
                     for metric in ("ISE", "IAE", "IATE"):
                         assert (episode, joint, metric, conv, window) in keys
-                for metric in ev.TORQUE_METRICS:
+                for metric in TORQUE_METRICS:
                     assert (episode, joint, metric, "-", window) in keys
     assert all(np.isfinite(r.value) for r in res.rows)
     traj = res.trajectories[0]
@@ -62,7 +63,7 @@ def test_rows_for_each_joint_metric_convention_and_window():
 
 def test_error_is_the_true_state_minus_the_reference_of_a_single_env():
     kwargs = {**SHORT, "noise_std": 0.05}
-    res = ev.run_episodes(tdlnsmc, kwargs, n_episodes=1, seed=3)
+    res = rollout.run_episodes(tdlnsmc, kwargs, n_episodes=1, seed=3)
     env = FFSMTrackEnv(**kwargs)
     ctrl = make_controller("tdlnsmc", env)
     obs, info = env.reset(seed=3)
@@ -82,12 +83,13 @@ def test_error_is_the_true_state_minus_the_reference_of_a_single_env():
 @pytest.mark.parametrize("batch_size", [3, 2])
 def test_batch_of_three_equals_three_single_runs(batch_size):
     kwargs = {**SHORT, "noise_std": 0.05}  # noise makes each seed's episode different
-    batch = ev.run_episodes(tdlnsmc, kwargs, 3, seed=7, batch_size=batch_size, keep_trajectories=(0, 1, 2))
+    batch = rollout.run_episodes(tdlnsmc, kwargs, 3, seed=7, batch_size=batch_size,
+                                 keep_trajectories=(0, 1, 2))
     for j in range(3):
-        single = ev.run_episodes(tdlnsmc, kwargs, 1, seed=7 + j)
+        single = rollout.run_episodes(tdlnsmc, kwargs, 1, seed=7 + j)
         mine = [r for r in batch.rows if r.episode == j]
         assert [r.seed for r in mine] == [7 + j] * len(mine)
-        assert [r[4:] for r in mine] == [r[4:] for r in single.rows]
+        assert [r[:6] for r in mine] == [r[:6] for r in single.rows]
         np.testing.assert_array_equal(batch.trajectories[j].q, single.trajectories[0].q)
     values = {j: [r.value for r in batch.rows if r.episode == j] for j in range(3)}
     assert values[0] != values[1]
@@ -95,7 +97,7 @@ def test_batch_of_three_equals_three_single_runs(batch_size):
 
 def test_diverging_episodes_are_recorded_not_raised():
     kwargs = {**SHORT, "divergence": DivergenceBounds(max_rate=0.3)}
-    res = ev.run_episodes(tdlnsmc, kwargs, 2, seed=0)
+    res = rollout.run_episodes(tdlnsmc, kwargs, 2, seed=0)
     assert res.diverged.all() and (res.steps < 500).all()
     assert all(r.diverged for r in res.rows)
     assert all(np.isfinite(r.value) for r in res.rows)
@@ -104,11 +106,11 @@ def test_diverging_episodes_are_recorded_not_raised():
 
 
 def test_non_finite_actions_end_the_episode_as_diverged():
-    res = ev.run_episodes(lambda venv: NaNPredictor(good=3), SHORT, 3, seed=0, keep_trajectories=(0, 1))
+    res = rollout.run_episodes(lambda venv: NaNPredictor(good=3), SHORT, 3, seed=0, keep_trajectories=(0, 1))
     assert list(res.diverged) == [False, True, True] and list(res.steps) == [500, 3, 3]
     assert res.trajectories[1].tau.shape == (3, 3)
     # A predictor failing on the very first step leaves no step to measure: NaN rows, flagged.
-    res = ev.run_episodes(lambda venv: NaNPredictor(good=0), SHORT, 2, seed=0)
+    res = rollout.run_episodes(lambda venv: NaNPredictor(good=0), SHORT, 2, seed=0)
     bad = [r for r in res.rows if r.episode == 1]
     assert bad and all(r.diverged and np.isnan(r.value) for r in bad)
 
@@ -119,19 +121,19 @@ def test_wrong_action_shape_is_a_clear_error():
             return np.zeros((obs.shape[0], 2)), None
 
     with pytest.raises(ValueError, match="shape"):
-        ev.run_episodes(lambda venv: Wrong(), SHORT, 1, seed=0)
+        rollout.run_episodes(lambda venv: Wrong(), SHORT, 1, seed=0)
 
 
 @pytest.mark.parametrize("bad", [0, -1, 1.5, True])
 def test_invalid_counts_raise(bad):
     with pytest.raises(ValueError, match="positive integer"):
-        ev.run_episodes(tdlnsmc, SHORT, bad, seed=0)
+        rollout.run_episodes(tdlnsmc, SHORT, bad, seed=0)
     with pytest.raises(ValueError, match="positive integer"):
-        ev.run_episodes(tdlnsmc, SHORT, 1, seed=0, batch_size=bad)
+        rollout.run_episodes(tdlnsmc, SHORT, 1, seed=0, batch_size=bad)
 
 
 def short_evaluations(policies=("tdlnsmc", "lsmc")):
-    scenario = ev.EVAL_SCENARIOS["time-varying"]
+    scenario = registry.CASES["time-varying"]
     return [ev.evaluate_policy(p, scenario, 1, 0, env_overrides={"duration": 0.2}) for p in policies]
 
 
@@ -144,8 +146,8 @@ def test_write_outputs_writes_the_files_atomically(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no temporary sibling left
     with open(out / "metrics.csv") as f:
         rows = list(csv.DictReader(f))
-    assert tuple(rows[0]) == ev.CSV_COLUMNS
-    assert {"policy", "scenario", "episode", "joint", "metric", "convention", "window", "value", "unit",
+    assert tuple(rows[0]) == records.CSV_COLUMNS
+    assert {"policy", "case", "episode", "joint", "metric", "convention", "window", "value", "unit",
             "diverged"} <= set(rows[0])
     assert {r["policy"] for r in rows} == {"tdlnsmc", "lsmc"}
     assert len(rows) == sum(len(e.rows) for e in evs)
@@ -156,7 +158,7 @@ def test_write_outputs_writes_the_files_atomically(tmp_path):
 def test_an_error_while_writing_leaves_no_partial_output(tmp_path, monkeypatch):
     evs = short_evaluations(("tdlnsmc",))
 
-    def boom(path, evaluations):
+    def boom(path, trajectories):
         raise RuntimeError("disk full")
 
     monkeypatch.setattr(ev, "write_trajectories", boom)
@@ -179,29 +181,29 @@ def test_existing_out_dir_keeps_other_files_and_gets_new_ones(tmp_path):
     (out / "metrics.csv").write_text("stale")
     ev.write_outputs(out, short_evaluations(("lsmc",)), plots=False)
     assert (out / "notes.txt").read_text() == "mine"
-    assert (out / "metrics.csv").read_text().startswith("policy,scenario")
+    assert (out / "metrics.csv").read_text().startswith("policy,case")
 
 
 def test_tables_never_mix_conventions():
     rows = [r for e in short_evaluations() for r in e.rows]
-    integral = ev.format_table(rows, "integral")
-    paper = ev.format_table(rows, "paper", markdown=True)
+    integral = tables.format_table(rows, "integral")
+    paper = tables.format_table(rows, "paper", markdown=True)
     assert "ISE q0 [rad^2 s]" in integral and "[rad^2]" not in integral
     assert "ISE q0 [rad^2]" in paper and "rad^2 s" not in paper
     assert "peak_torque q2 [N m]" in integral and "torque_tv q0 [N m]" in paper
     assert integral.splitlines()[0].split()[-2:] == ["tdlnsmc", "lsmc"]
     with pytest.raises(ValueError, match="one per table"):
-        ev.format_table(rows + [rows[0]._replace(scenario="constant")])
+        tables.format_table(rows + [rows[0]._replace(case="constant")])
     with pytest.raises(ValueError, match="convention"):
-        ev.format_table(rows, "sums")
+        tables.format_table(rows, "sums")
 
 
 def test_run_evaluation_on_a_short_episode(tmp_path):
     options = ev.EvaluateOptions(policy="all", out=tmp_path / "run", plots=False,
-                                 model=tmp_path / "no_model", env_overrides=(("duration", 0.2),))
+                                 env_overrides=(("duration", 0.2),))
     report = ev.run_evaluation(options)
-    assert [e.policy for e in report.evaluations] == list(ev.CONTROLLER_NAMES)
-    assert len(report.skipped) == 1 and "residual-ppo" in report.skipped[0]
+    assert [e.policy for e in report.evaluations] == [*CONTROLLERS, *(
+        n for n, e in registry.policies().items() if e.kind == "learned" and e.available() is None)]
     assert "integral (rad^2 s, rad s, rad s^2)" in report.table and "IATE q2 [rad s^2]" in report.table
     assert (tmp_path / "run" / "metrics.csv").exists()
     paper = ev.run_evaluation(ev.EvaluateOptions(scenario="noise", convention="paper", episodes=2,
@@ -213,9 +215,9 @@ def test_run_evaluation_on_a_short_episode(tmp_path):
 def test_unknown_names_list_the_valid_ones():
     env = FFSMTrackEnv(duration=0.1)
     with pytest.raises(ValueError, match="residual-ppo") as info:
-        ev.make_policy("pid", env)
-    assert all(name in str(info.value) for name in ev.POLICIES)
-    with pytest.raises(ValueError, match="'all'"):
+        registry.make_policy("pid", env)
+    assert all(name in str(info.value) for name in registry.policies())
+    with pytest.raises(ValueError, match="tdlnsmc"):
         ev.select_policies("pid")
     with pytest.raises(ValueError, match="low-gain"):
         ev.run_evaluation(ev.EvaluateOptions(scenario="windy"))
@@ -226,8 +228,7 @@ def test_unknown_names_list_the_valid_ones():
 def test_residual_policy_without_a_model_names_the_missing_file(tmp_path):
     env = FFSMTrackEnv(duration=0.1)
     with pytest.raises(FileNotFoundError, match="missing_model"):
-        ev.make_policy("residual-ppo", env, model_path=tmp_path / "missing_model")
-    assert ev.DEFAULT_MODEL == Path(ev.__file__).resolve().parents[1] / "models" / "residual_ppo"
+        registry.make_policy("residual-ppo", env, model_path=tmp_path / "missing_model")
 
 
 def load_cli():
@@ -242,7 +243,7 @@ def test_cli_parser_choices_and_defaults(capsys):
     parser = load_cli().build_parser()
     args = parser.parse_args([])
     assert (args.policy, args.scenario, args.episodes, args.seed, args.convention) == (
-        "tdlnsmc", "time-varying", 1, 0, "integral")
+        "tdlnsmc", "time-varying", 1, None, "integral")
     assert args.gains is None and args.duration is None and args.batch_size == 256
     with pytest.raises(SystemExit):
         parser.parse_args(["--policy", "pid"])

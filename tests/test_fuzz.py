@@ -660,7 +660,7 @@ def test_diverging_closed_loop_terminates(name: str, amplitude: float, torque_li
 # ---------------------------------------------------------------------------------------------
 # 4. Controllers: make_controller and predict.
 
-GAIN_TYPES = {name: cls.gains_type for name, cls in CONTROLLERS.items()}
+GAIN_TYPES = {name: spec.cls.gains_type for name, spec in CONTROLLERS.items()}
 ALL_GAINS = sorted({g for cls in GAIN_TYPES.values() for g in cls.names()})
 RULE_VALUES = {  # rule -> (admissible, inadmissible)
     "positive": (floats(1e-6, 50.0), st.one_of(floats(-1e3, 0.0), st.sampled_from([MAX_GAIN * 1.01, 1e300]))),
@@ -675,8 +675,8 @@ def controller_call(draw: st.DrawFn) -> tuple[Tagged, Tagged, dict[str, Tagged]]
     """``(name, preset, overrides)`` for :func:`baselines.make_controller`."""
     name = draw(weighted((5, tag(st.sampled_from(sorted(CONTROLLERS)), VALID)), (1, tag(st.one_of(
         other_text(*CONTROLLERS), st.none(), st.integers(), st.just(["lsmc"])), INVALID, "controller"))))
-    preset = draw(weighted((5, tag(st.sampled_from(PRESETS), VALID)), (1, tag(st.one_of(
-        other_text(*PRESETS), st.none(), st.just([PRESETS[0]])), INVALID, "preset"))))
+    preset = draw(weighted((5, tag(st.sampled_from([*PRESETS, None]), VALID)), (1, tag(st.one_of(
+        other_text(*PRESETS), st.just([PRESETS[0]])), INVALID, "preset"))))
     gains = GAIN_TYPES.get(name.value) if name.kind == VALID else None
     own = ALL_GAINS if gains is None else [*gains.names(), *(["memory"] if name.value == "fosmc" else [])]
     keys = draw(st.lists(weighted((6, st.sampled_from(own)), (1, st.sampled_from([*ALL_GAINS, "memory"])),

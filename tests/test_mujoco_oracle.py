@@ -1,7 +1,7 @@
 """MuJoCo as an independent oracle of the reduced free-floating dynamics (:mod:`ffsm_gym.dynamics`).
 
-MuJoCo simulates the full system with base translation (:mod:`ffsm_gym.mujoco_model`); its translation
-is eliminated by the Schur complement at zero linear momentum and compared with our ``M(q)`` and
+MuJoCo simulates the full system with base translation (:mod:`oracles.mujoco_model`, with the tests); its
+translation is eliminated by the Schur complement at zero linear momentum and compared with our ``M(q)`` and
 ``C(q, qdot) qdot``, then whole torque-driven rollouts are compared.
 
 Tolerances are ``np.testing.assert_allclose`` style, ``|ours - mujoco| <= atol + rtol * |mujoco|``,
@@ -20,7 +20,7 @@ from ffsm_gym.dynamics import ChainModel
 from ffsm_gym.params import ChainParams
 
 mujoco = pytest.importorskip("mujoco")
-mm = pytest.importorskip("ffsm_gym.mujoco_model")
+from oracles import mujoco_model as mm  # noqa: E402
 
 CHAINS = {"no-payload": ChainParams(), "payload": ChainParams().with_payload()}
 N_STATES = 25

@@ -7,8 +7,10 @@ import pytest
 
 from baselines.fractional import gl_apply
 from baselines.gains import FOSMCGains, LnSMCGains, LSMCGains, TDLnSMCGains
-from ffsm_gym import study, surface_study
-from ffsm_gym.evaluation import Trajectory
+from ffsm_lab.paper import run as paper_run
+from ffsm_lab.paper import study
+from ffsm_lab.paper import surfaces as surface_study
+from ffsm_lab.rollout import Trajectory
 
 K1 = LSMCGains.preset("paper-high").k1
 
@@ -78,7 +80,7 @@ def test_equivalent_gain_is_the_steady_time_delay_gain():
 
 
 def test_short_paper_study_writes_the_report(tmp_path):
-    out = study.run_paper_study(tmp_path / "paper", duration=0.3, noise_episodes=2, plots=True)
+    out = paper_run.run_paper_study(tmp_path / "paper", duration=0.3, noise_episodes=2, plots=True)
     readme = (out / "README.md").read_text()
     assert study.COMMAND in readme
     assert "integral (rad^2 s, rad s, rad s^2)" in readme and "paper (sums over 1 ms samples)" in readme

@@ -9,14 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ffsm_gym import sweep as sw
 from ffsm_gym.task import DivergenceBounds
+from ffsm_lab.sweep import results, run, spec
 
 #: Short episodes with the disturbance on early, so that tiny sweeps still see it.
-TINY = sw.BaseCase(duration=0.2, onset=0.05)
+TINY = spec.BaseCase(duration=0.2, onset=0.05)
 POLICIES = ("tdlnsmc", "lsmc")
-REQUIRED = {"axis", "value", "unit", "policy", "seed", "joint", "metric", "convention", "window",
-            "metric_value", "diverged"}
+REQUIRED = {"case", "policy", "seed", "joint", "metric", "convention", "window", "value", "diverged"}
 
 
 def load_cli():
@@ -28,7 +27,7 @@ def load_cli():
 
 
 def tiny_sweep(axes=None, seeds=1, base=TINY):
-    return sw.make_sweep("tiny", axes or {"amplitude": (15.0, 60.0)}, seeds=seeds, base=base)
+    return spec.make_sweep("tiny", axes or {"amplitude": (15.0, 60.0)}, seeds=seeds, base=base)
 
 
 def read_csv(path):
@@ -40,29 +39,30 @@ def read_csv(path):
 def counter(monkeypatch):
     """Count (and pass through) every evaluation of a point."""
     calls = []
-    real = sw.evaluate_point
+    real = run.evaluate_point
 
-    def counting(policy, case, *args, **kwargs):
-        calls.append((policy, case))
-        return real(policy, case, *args, **kwargs)
+    def counting(point, *args, **kwargs):
+        calls.append((point.policy, point.case))
+        return real(point, *args, **kwargs)
 
-    monkeypatch.setattr(sw, "evaluate_point", counting)
+    monkeypatch.setattr(run, "evaluate_point", counting)
     return calls
 
 
 def test_tiny_sweep_writes_tidy_csvs_figures_and_readme(tmp_path):
-    report = sw.run_sweep(tiny_sweep(seeds=2), tmp_path, policies=POLICIES, log=None)
+    report = run.run_sweep(tiny_sweep(seeds=2), tmp_path, policies=POLICIES, log=None)
     assert (report.points, report.computed, report.reused) == (4, 4, 0)
     rows = read_csv(tmp_path / "metrics.csv")
     assert REQUIRED <= set(rows[0])
-    assert {r["value"] for r in rows} == {"15", "60"} and {r["policy"] for r in rows} == set(POLICIES)
+    assert {r["case"] for r in rows} == {"amplitude=15", "amplitude=60"}
+    assert {r["policy"] for r in rows} == set(POLICIES)
     assert {r["seed"] for r in rows} == {"0", "1"} and {r["convention"] for r in rows} == {"integral", "-"}
     summary = read_csv(tmp_path / "summary.csv")
-    assert set(sw.SUMMARY_COLUMNS) == set(summary[0])
-    assert len(summary) == 2 * 2 * len(sw.SUMMARY_METRICS)
+    assert set(results.SUMMARY_COLUMNS) == set(summary[0])
+    assert len(summary) == 2 * 2 * len(spec.SUMMARY_METRICS)
     # the summary's IAE is the per-seed sum over joints, averaged over seeds
-    iae = [float(r["metric_value"]) for r in rows
-           if (r["value"], r["policy"], r["metric"]) == ("60", "lsmc", "IAE")]
+    iae = [float(r["value"]) for r in rows
+           if (r["case"], r["policy"], r["metric"]) == ("amplitude=60", "lsmc", "IAE")]
     cell = next(s for s in summary if (s["value"], s["policy"], s["metric"]) == ("60", "lsmc", "IAE"))
     assert float(cell["mean"]) == pytest.approx(sum(iae) / 2, rel=1e-6)
     assert (tmp_path / "iae_amplitude.png").stat().st_size > 1000
@@ -73,7 +73,7 @@ def test_tiny_sweep_writes_tidy_csvs_figures_and_readme(tmp_path):
 
 
 def test_seeds_differ_through_the_disturbance_phase_without_noise(tmp_path):
-    sw.run_sweep(tiny_sweep({"amplitude": (15.0,)}, seeds=2), tmp_path, policies=("tdlnsmc",), log=None,
+    run.run_sweep(tiny_sweep({"amplitude": (15.0,)}, seeds=2), tmp_path, policies=("tdlnsmc",), log=None,
                  plots=False)
     cell = next(s for s in read_csv(tmp_path / "summary.csv") if s["metric"] == "IAE")
     assert float(cell["max"]) > float(cell["min"])
@@ -81,26 +81,26 @@ def test_seeds_differ_through_the_disturbance_phase_without_noise(tmp_path):
 
 def test_rerun_skips_finished_points_and_base_values_are_shared(tmp_path, counter):
     sweep = tiny_sweep({"amplitude": (15.0, 60.0), "noise": (0.0, 0.1)})
-    first = sw.run_sweep(sweep, tmp_path, policies=POLICIES, log=None, plots=False)
+    first = run.run_sweep(sweep, tmp_path, policies=POLICIES, log=None, plots=False)
     # 4 values x 2 policies, but amplitude=15 and noise=0 are both the base case: 3 evaluations each
     assert (first.points, first.computed, len(counter)) == (8, 6, 6)
     before = (tmp_path / "metrics.csv").read_bytes()
-    second = sw.run_sweep(sweep, tmp_path, policies=POLICIES, log=None, plots=False)
+    second = run.run_sweep(sweep, tmp_path, policies=POLICIES, log=None, plots=False)
     assert (second.computed, second.reused, len(counter)) == (0, 8, 6)
     assert (tmp_path / "metrics.csv").read_bytes() == before
 
 
 def test_damaged_point_file_is_recomputed(tmp_path, counter):
     sweep = tiny_sweep()
-    sw.run_sweep(sweep, tmp_path, policies=("tdlnsmc",), log=None, plots=False)
+    run.run_sweep(sweep, tmp_path, policies=("tdlnsmc",), log=None, plots=False)
     damaged = sorted((tmp_path / "points").glob("amplitude=60__*.csv"))[0]
     damaged.write_text("not,a,point\n")
-    sw.run_sweep(sweep, tmp_path, policies=("tdlnsmc",), log=None, plots=False)
+    run.run_sweep(sweep, tmp_path, policies=("tdlnsmc",), log=None, plots=False)
     assert len(counter) == 3 and counter[-1][1].amplitude == 60.0
 
 
 def test_interrupted_run_keeps_finished_points_and_no_temporary_files(tmp_path, monkeypatch):
-    real = sw.evaluate_point
+    real = run.evaluate_point
     calls = []
 
     def interrupt_after_first(*args, **kwargs):
@@ -109,27 +109,28 @@ def test_interrupted_run_keeps_finished_points_and_no_temporary_files(tmp_path, 
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(sw, "evaluate_point", interrupt_after_first)
+    monkeypatch.setattr(run, "evaluate_point", interrupt_after_first)
     out = tmp_path / "report"
     with pytest.raises(KeyboardInterrupt):
-        sw.run_sweep(tiny_sweep(), out, policies=POLICIES, log=None)
+        run.run_sweep(tiny_sweep(), out, policies=POLICIES, log=None)
     files = sorted(p.relative_to(out).as_posix() for p in tmp_path.rglob("*") if p.is_file())
-    assert len(files) == 2 and files[1] == f"points/{sw.TIMINGS_FILE}"  # one finished point, its time
+    assert len(files) == 2 and files[1] == f"points/{results.TIMINGS_FILE}"  # one finished point, its time
     assert files[0].startswith("points/amplitude=15__tdlnsmc__") and files[0].endswith(".csv")
-    assert list(json.loads((out / "points" / sw.TIMINGS_FILE).read_text())) == [files[0][len("points/"):]]
+    timings = json.loads((out / "points" / results.TIMINGS_FILE).read_text())
+    assert list(timings) == [files[0][len("points/"):]]
     assert not [p for p in tmp_path.rglob("*") if ".tmp" in p.name]
-    monkeypatch.setattr(sw, "evaluate_point", real)
-    report = sw.run_sweep(tiny_sweep(), out, policies=POLICIES, log=None, plots=False)
+    monkeypatch.setattr(run, "evaluate_point", real)
+    report = run.run_sweep(tiny_sweep(), out, policies=POLICIES, log=None, plots=False)
     assert (report.computed, report.reused) == (3, 1) and (out / "metrics.csv").is_file()
 
 
 def test_diverging_point_is_recorded_not_raised(tmp_path):
     sweep = tiny_sweep({"amplitude": (15.0, 1e5)})
-    sw.run_sweep(sweep, tmp_path, policies=("tdlnsmc",), log=None,
+    run.run_sweep(sweep, tmp_path, policies=("tdlnsmc",), log=None,
                  env_overrides={"divergence": DivergenceBounds(max_rate=20.0)})
     rows = read_csv(tmp_path / "metrics.csv")
-    assert {r["diverged"] for r in rows if r["value"] == "100000"} == {"1"}
-    assert {r["diverged"] for r in rows if r["value"] == "15"} == {"0"}
+    assert {r["diverged"] for r in rows if r["case"] == "amplitude=100000"} == {"1"}
+    assert {r["diverged"] for r in rows if r["case"] == "amplitude=15"} == {"0"}
     summary = read_csv(tmp_path / "summary.csv")
     cell = next(s for s in summary if s["value"] == "100000" and s["metric"] == "IAE")
     assert (cell["seeds"], cell["diverged"], cell["mean"]) == ("1", "1", "nan")
@@ -151,19 +152,19 @@ def test_diverging_point_is_recorded_not_raised(tmp_path):
 ])
 def test_bad_axes_and_values_raise_naming_them(axes, match):
     with pytest.raises(ValueError, match=match):
-        sw.make_sweep("bad", axes)
+        spec.make_sweep("bad", axes)
 
 
 def test_bad_sweep_policy_and_seed_arguments_raise():
     with pytest.raises(ValueError, match="nope"):
-        sw.get_sweep("nope")
+        spec.get_sweep("nope")
     with pytest.raises(ValueError, match="sideways"):
-        sw.get_sweep("default", axes=["amplitude", "sideways"])
+        spec.get_sweep("default", axes=["amplitude", "sideways"])
     with pytest.raises(ValueError, match="seeds"):
-        sw.get_sweep("quick", seeds=0)
+        spec.get_sweep("quick", seeds=0)
     with pytest.raises(ValueError, match="pid"):
-        sw.run_sweep(tiny_sweep(), "unused", policies=("pid",), log=None)
-    assert [a.name for a in sw.get_sweep("default", axes=["noise", "payload"]).axes] == ["noise", "payload"]
+        run.run_sweep(tiny_sweep(), "unused", policies=("pid",), log=None)
+    assert [a.name for a in spec.get_sweep("default", axes=["noise", "payload"]).axes] == ["noise", "payload"]
 
 
 class ZeroModel:
@@ -174,27 +175,28 @@ class ZeroModel:
 
 
 def test_agent_period_axis_rebuilds_the_residual_policy(tmp_path, monkeypatch):
+    from agents.interface import ResidualConfig
     from agents.policy import ResidualPolicy
-    from agents.residual import ResidualConfig
-    from baselines.controllers import TDLnSMC
-    from baselines.gains import TDLnSMCGains
+    from baselines import make_controller
 
     built = []
+    real_make_policy = run.make_policy
 
     def fake_make_policy(name, venv, *args, **kwargs):
-        assert name == "residual-ppo"
-        env = venv.template
-        controller = TDLnSMC(env.nominal_model, env.dt, env.torque_limit, TDLnSMCGains.preset("paper-high"))
-        return ResidualPolicy(ZeroModel(), None, controller, ResidualConfig())
+        if name != "residual-ppo":
+            return real_make_policy(name, venv, *args, **kwargs)
+        return ResidualPolicy(ZeroModel(), None, make_controller("tdlnsmc", venv.template), ResidualConfig())
 
-    real_with_period = sw.with_period
-    monkeypatch.setattr(sw, "make_policy", fake_make_policy)
-    monkeypatch.setattr(sw, "with_period", lambda agent, p: built.append(p) or real_with_period(agent, p))
+    real_with_period = ResidualPolicy.with_period
+    monkeypatch.setattr(run, "make_policy", fake_make_policy)
+    monkeypatch.setattr(ResidualPolicy, "with_period",
+                        lambda agent, p: built.append(p) or real_with_period(agent, p))
     model = tmp_path / "fake_model"
-    model.write_text("stand-in")
+    model.mkdir()
+    (model / "stand-in").write_text("stand-in")
     sweep = tiny_sweep({"amplitude": (15.0,), "period": (10, 50)})
-    report = sw.run_sweep(sweep, tmp_path / "out", policies=("tdlnsmc", "residual-ppo"), model_path=model,
-                          log=None, plots=False)
+    report = run.run_sweep(sweep, tmp_path / "out", policies=("tdlnsmc", "residual-ppo"),
+                           models={"residual-ppo": model}, log=None, plots=False)
     assert report.points == 4 and built == [50]  # period 10 is the base case: no rebuild, and shared
     summary = read_csv(tmp_path / "out" / "summary.csv")
     iae = {(s["axis"], s["value"], s["policy"]): float(s["mean"]) for s in summary if s["metric"] == "IAE"}
@@ -206,23 +208,23 @@ def test_agent_period_axis_rebuilds_the_residual_policy(tmp_path, monkeypatch):
 
 
 def test_period_of_a_loaded_agent_is_replaced():
+    from agents.interface import ResidualConfig
     from agents.policy import ResidualPolicy
-    from agents.residual import ResidualConfig
-    from baselines.controllers import TDLnSMC
-    from baselines.gains import TDLnSMCGains
+    from baselines import make_controller
     from ffsm_gym.env import FFSMTrackEnv
 
     env = FFSMTrackEnv()
-    controller = TDLnSMC(env.nominal_model, env.dt, env.torque_limit, TDLnSMCGains.preset("paper-high"))
-    agent = ResidualPolicy(ZeroModel(), None, controller, ResidualConfig(w_sq=2.0))
-    other = sw.with_period(agent, 20)
+    agent = ResidualPolicy(ZeroModel(), None, make_controller("tdlnsmc", env), ResidualConfig(w_sq=2.0))
+    other = agent.with_period(20)
     assert other.config == dataclasses.replace(agent.config, period=20) and agent.config.period == 10
 
 
 def test_cli_runs_a_sweep_and_rejects_bad_axes(tmp_path, monkeypatch, capsys):
-    quick = dataclasses.replace(sw.SWEEPS["quick"], base=TINY)
-    monkeypatch.setitem(sw.SWEEPS, "quick", quick)
-    monkeypatch.setattr(sw, "residual_model_available", lambda model=None: False)
+    quick = dataclasses.replace(spec.SWEEPS["quick"], base=TINY)
+    monkeypatch.setitem(spec.SWEEPS, "quick", quick)
+    from agents.registry import LEARNED
+    for name in list(LEARNED):  # no learned policy: the controllers only
+        monkeypatch.delitem(LEARNED, name)
     evaluate = load_cli()
     assert evaluate.main(["--sweep", "quick", "--axes", "payload", "--out", str(tmp_path), "--no-plots"]) == 0
     assert "8 points (8 evaluated, 0 reused)" in capsys.readouterr().out

@@ -1,4 +1,4 @@
-"""The residual agent against the four controllers: ``python -m agents.comparison RUN [RUN ...]``.
+"""The residual agent against the four controllers: ``python -m ffsm_lab.residual_report RUN [RUN ...]``.
 
 Writes ``reports/residual/`` (or ``--out``): the paper's nominal time-varying case and the constant
 case (one deterministic episode each), held-out randomized episodes (the training distribution
@@ -20,30 +20,27 @@ from typing import Any, Final
 
 import numpy as np
 
-from ffsm_gym.evaluation import (
-    CONTROLLER_NAMES,
-    EVAL_SCENARIOS,
-    EvalRow,
-    Evaluation,
-    atomic_directory,
-    evaluate_policy,
-    format_table,
-    write_metrics_csv,
-)
+from ffsm_gym.files import atomic_directory
+from ffsm_gym.metrics import MetricRow
 from ffsm_gym.randomization import Randomization
+from ffsm_lab.evaluate import Evaluation, evaluate_policy
+from ffsm_lab.paper.study import paper_controllers
+from ffsm_lab.records import write_metrics_csv
+from ffsm_lab.registry import CASES
+from ffsm_lab.tables import format_table
 
 #: First seed of the held-out randomized episodes (training uses seeds 0..n_envs+2 and their streams).
 HELD_OUT_SEED: Final = 900_000
 GOAL_METRICS: Final = ("IAE", "IATE")
 
 
-def _mean(rows: Sequence[EvalRow], policy: str, metric: str, joint: str) -> float:
+def _mean(rows: Sequence[MetricRow], policy: str, metric: str, joint: str) -> float:
     values = [r.value for r in rows if r.policy == policy and r.metric == metric and r.joint == joint
               and r.convention in ("integral", "-") and r.window == "full" and not r.diverged]
     return float(np.mean(values)) if values else float("nan")
 
 
-def _misses(rows: Sequence[EvalRow], agent: str) -> list[str]:
+def _misses(rows: Sequence[MetricRow], agent: str) -> list[str]:
     """Where ``agent`` fails the goal: IAE/IATE not below TD-LnSMC's, or ISE above, per joint."""
     fails = []
     for joint in ("q0", "q1", "q2"):
@@ -54,7 +51,7 @@ def _misses(rows: Sequence[EvalRow], agent: str) -> list[str]:
     return fails
 
 
-def _goal_lines(rows: Sequence[EvalRow], agents: Sequence[str]) -> list[str]:
+def _goal_lines(rows: Sequence[MetricRow], agents: Sequence[str]) -> list[str]:
     """Per agent: does it beat TD-LnSMC on IAE and IATE on every joint, without worse ISE?"""
     lines = []
     for agent in agents:
@@ -94,7 +91,7 @@ def _curve_lines(training: list[dict[str, Any]]) -> list[str]:
     return out
 
 
-def _spread_table(rows: Sequence[EvalRow], policies: Sequence[str]) -> str:
+def _spread_table(rows: Sequence[MetricRow], policies: Sequence[str]) -> str:
     """Mean +/- std over the randomized episodes (integral convention), policies as rows."""
     head = "| policy | " + " | ".join(f"{m} {j}" for m in ("ISE", "IAE", "IATE") for j in ("q0", "q1", "q2"))
     lines = [head + " | diverged |", "|---" * 11 + "|"]
@@ -111,7 +108,7 @@ def _spread_table(rows: Sequence[EvalRow], policies: Sequence[str]) -> str:
 
 
 def _learning_curves(runs: Sequence[Path], path: Path) -> list[dict[str, Any]]:
-    from ffsm_gym.plots import new_figure, save
+    from ffsm_lab.plots import new_figure, save
 
     fig, axes = new_figure(1, figsize=(8, 4.5))
     ax = axes[0, 0]
@@ -144,15 +141,15 @@ def run_comparison(runs: Sequence[Path], out: Path, n_random: int = 20, progress
     runs = [Path(r) for r in runs]
     agents = {f"residual-ppo s{json.loads((r / 'best' / 'config.json').read_text())['seed']}": r / "best"
               for r in runs}
-    randomized = replace(EVAL_SCENARIOS["time-varying"], name="randomized",
+    randomized = replace(CASES["time-varying"], name="randomized",
                          label="randomized (training distribution, held-out seeds)",
                          env_items=(("randomization", Randomization()),))
-    cases = [(EVAL_SCENARIOS["time-varying"], 1, 0), (EVAL_SCENARIOS["constant"], 1, 0),
+    cases = [(CASES["time-varying"], 1, 0), (CASES["constant"], 1, 0),
              (randomized, n_random, HELD_OUT_SEED)]
     evaluations: dict[str, list[Evaluation]] = {}
     for scenario, episodes, seed in cases:
         evals = [evaluate_policy(name, scenario, episodes, seed, progress=progress)
-                 for name in CONTROLLER_NAMES]
+                 for name in paper_controllers()]
         evals += [evaluate_policy("residual-ppo", scenario, episodes, seed, model_path=path, label=label,
                                   progress=progress) for label, path in agents.items()]
         evaluations[scenario.name] = evals
@@ -167,7 +164,7 @@ def run_comparison(runs: Sequence[Path], out: Path, n_random: int = 20, progress
 
 
 def _figures(evaluations: dict[str, list[Evaluation]], directory: Path, agent: str) -> None:
-    from ffsm_gym.plots import plot_joints
+    from ffsm_lab.plots import plot_joints
 
     for case in ("time-varying", "constant"):
         evals = {e.policy: e for e in evaluations[case]}
@@ -184,7 +181,8 @@ def _figures(evaluations: dict[str, list[Evaluation]], directory: Path, agent: s
 def _report(evaluations: dict[str, list[Evaluation]], agents: list[str], training: list[dict[str, Any]],
             n_random: int) -> str:
     lines = ["# The PPO residual agent against the sliding-mode controllers", "",
-             "Generated by `python -m agents.comparison " + " ".join(f"runs/{t['run']}" for t in training)
+             "Generated by `python -m ffsm_lab.residual_report "
+             + " ".join(f"runs/{t['run']}" for t in training)
              + " --out reports/residual` (do not edit by hand). The agent adds a learned torque (at most "
              "50 N m per joint, held 10 ms) to TD-LnSMC's; it was trained on randomized disturbances and "
              "model mismatch (`ffsm_gym.randomization.Randomization`) and is evaluated here on the paper's "

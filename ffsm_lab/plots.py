@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any, Final
 import numpy as np
 
 if TYPE_CHECKING:
-    from ffsm_gym.evaluation import Trajectory
+    from ffsm_lab.rollout import Trajectory
 
 #: Figure kinds of :func:`plot_joints`.
 STANDARD_KINDS: Final = ("angles", "errors", "torques")

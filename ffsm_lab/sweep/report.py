@@ -1,4 +1,4 @@
-"""Figures and README of a robustness sweep (:mod:`ffsm_gym.sweep`): data-driven text and plots."""
+"""Figures and README of a robustness sweep (:mod:`ffsm_lab.sweep.run`): data-driven text and plots."""
 
 from __future__ import annotations
 
@@ -10,33 +10,20 @@ from typing import Any, Final
 
 import numpy as np
 
-from ffsm_gym.evaluation import (
-    EVAL_SCENARIOS,
-    POLICIES,
-)
-from ffsm_gym.sweep import (
+from ffsm_lab.records import CSV_COLUMNS
+from ffsm_lab.registry import CASES, policies
+from ffsm_lab.registry import label as policy_label
+from ffsm_lab.sweep.results import SUMMARY_COLUMNS, TIMINGS_FILE, Stat, SweepReport
+from ffsm_lab.sweep.spec import (
     DEGRADE_FACTOR,
     HEADLINE_METRIC,
     KEPT_METRICS,
-    METRICS_COLUMNS,
-    SUMMARY_COLUMNS,
     SUMMARY_METRICS,
-    TIMINGS_FILE,
-    Stat,
     Sweep,
     SweepAxis,
-    SweepReport,
     format_value,
 )
 
-#: Where ``python evaluate.py --sweep default`` writes by default (the repository's reports/robustness).
-
-# ------------------------------------------------------------------------------------------------
-# Figures and README
-# ------------------------------------------------------------------------------------------------
-#: Names of the policies in figures and the README.
-DISPLAY_NAMES: Final = {"tdlnsmc": "TD-LnSMC", "lnsmc": "LnSMC", "lsmc": "LSMC", "fosmc": "FOSMC",
-                        "residual-ppo": "residual PPO"}
 _LOG_RATIO: Final = 10.0  # a log axis when the plotted values span more than this factor
 
 
@@ -50,7 +37,7 @@ def _axis_stats(stats: Sequence[Stat], axis: SweepAxis, policy: str,
 
 def _axis_policies(stats: Sequence[Stat], axis: SweepAxis) -> list[str]:
     present = {s.policy for s in stats if s.axis == axis.name}
-    return [p for p in POLICIES if p in present]
+    return [p for p in policies() if p in present]
 
 
 def show_value(axis: SweepAxis, value: Any, unit: bool = True) -> str:
@@ -70,16 +57,16 @@ def plot_axis(stats: Sequence[Stat], sweep: Sweep, axis: SweepAxis, path: Path) 
     """
     from matplotlib.lines import Line2D
 
-    from ffsm_gym import plots
+    from ffsm_lab import plots
 
     fig, axes = plots.new_figure(1, 1, figsize=(8.0, 5.0))
     ax = axes[0, 0]
     categorical = all(isinstance(v, bool) for v in axis.values)
     xs = np.arange(len(axis.values), dtype=float) if categorical else np.array(axis.values, dtype=float)
     plotted = []
-    policies = _axis_policies(stats, axis)
-    for k, policy in enumerate(policies):
-        shift = 0.06 * (k - (len(policies) - 1) / 2) if categorical else 0.0  # side by side on categories
+    shown = _axis_policies(stats, axis)
+    for k, policy in enumerate(shown):
+        shift = 0.06 * (k - (len(shown) - 1) / 2) if categorical else 0.0  # side by side on categories
         plotted += _plot_policy(ax, xs + shift, _axis_stats(stats, axis, policy), policy, k, categorical)
     positive = [v for v in plotted if v > 0]
     if positive and len(positive) == len(plotted) and max(positive) / min(positive) > _LOG_RATIO:
@@ -114,14 +101,14 @@ def _plot_policy(ax: Any, xs: np.ndarray, cells: Sequence[Stat | None], policy: 
 
     The spread is a band on a numeric axis, an error bar on categories (nothing lies between them).
     """
-    color = f"C{POLICIES.index(policy)}"
+    color = f"C{list(policies()).index(policy) % 10}"
     mean, lo, hi = (np.array([getattr(c, f) if c else math.nan for c in cells])
                     for f in ("mean", "min", "max"))
     if categorical:
         ax.errorbar(xs, mean, yerr=np.array([mean - lo, hi - mean]), color=color, marker="o", markersize=5,
-                    capsize=4, linestyle=":", linewidth=1.0, label=DISPLAY_NAMES[policy])
+                    capsize=4, linestyle=":", linewidth=1.0, label=policy_label(policy))
     else:
-        ax.plot(xs, mean, marker="o", markersize=4, color=color, linewidth=1.4, label=DISPLAY_NAMES[policy])
+        ax.plot(xs, mean, marker="o", markersize=4, color=color, linewidth=1.4, label=policy_label(policy))
         ax.fill_between(xs, lo, hi, color=color, alpha=0.2, linewidth=0)
     bad = np.array([bool(c and c.diverged) for c in cells])
     some, every = bad & np.isfinite(mean), bad & ~np.isfinite(mean)  # some seeds / every seed diverged
@@ -220,16 +207,16 @@ def _cell(stat: Stat | None, ref: Stat | None, bold: bool) -> str:
 
 def axis_table(stats: Sequence[Stat], sweep: Sweep, axis: SweepAxis) -> str:
     """A Markdown table: a row per value, a column per policy, the summed IAE (mean ± std, ratio to base)."""
-    policies = _axis_policies(stats, axis)
+    shown = _axis_policies(stats, axis)
     b = axis.base_index(sweep.base)
-    columns = {p: _axis_stats(stats, axis, p) for p in policies}
-    lines = ["| " + " | ".join([f"{axis.name} [{axis.unit}]", *(DISPLAY_NAMES[p] for p in policies)]) + " |",
-             "|" + "---|" + "---:|" * len(policies)]
+    columns = {p: _axis_stats(stats, axis, p) for p in shown}
+    lines = ["| " + " | ".join([f"{axis.name} [{axis.unit}]", *(policy_label(p) for p in shown)]) + " |",
+             "|" + "---|" + "---:|" * len(shown)]
     for i, value in enumerate(axis.values):
         means = _finite_means(columns, i)
         best = min(means, key=means.__getitem__) if len(means) > 1 else None
         label = show_value(axis, value, unit=False) + (" (base)" if i == b else "")
-        row = [_cell(columns[p][i], columns[p][b] if b is not None else None, p == best) for p in policies]
+        row = [_cell(columns[p][i], columns[p][b] if b is not None else None, p == best) for p in shown]
         lines.append("| " + " | ".join([label, *row]) + " |")
     return "\n".join(lines)
 
@@ -239,15 +226,15 @@ def base_table(stats: Sequence[Stat], sweep: Sweep) -> str:
     axis = sweep.axes[0]
     value = format_value(axis.values[axis.base_index(sweep.base)])
     cells = {(s.policy, s.metric): s for s in stats if s.axis == axis.name and s.value == value}
-    policies = [p for p in POLICIES if any(k[0] == p for k in cells)]
+    names = [p for p in policies() if any(k[0] == p for k in cells)]
     units = {s.metric: s.metric_unit for s in cells.values()}
     heads = [f"{m} [{units.get(m, '')}]" for m in SUMMARY_METRICS]
     lines = ["| policy | " + " | ".join(heads) + " | diverged |",
              "|---|" + "---:|" * (len(SUMMARY_METRICS) + 1)]
-    for p in policies:
+    for p in names:
         row = [_cell(cells.get((p, m)), None, False) for m in SUMMARY_METRICS]
         first = cells[(p, SUMMARY_METRICS[0])]
-        lines.append(f"| {DISPLAY_NAMES[p]} | " + " | ".join(row) + f" | {first.diverged}/{first.seeds} |")
+        lines.append(f"| {policy_label(p)} | " + " | ".join(row) + f" | {first.diverged}/{first.seeds} |")
     return "\n".join(lines)
 
 
@@ -267,7 +254,7 @@ def best_counts(stats: Sequence[Stat], sweep: Sweep) -> str:
         return "Only one policy per table row: no ranking."
     ranked = sorted(wins.items(), key=lambda kv: -kv[1])
     return ("Lowest mean summed IAE of a table row (the base row counted in every axis's table): "
-            + ", ".join(f"{DISPLAY_NAMES[p]} in {n} of {rows}" for p, n in ranked) + ".")
+            + ", ".join(f"{policy_label(p)} in {n} of {rows}" for p, n in ranked) + ".")
 
 
 def policy_finding(stats: Sequence[Stat], sweep: Sweep, policy: str) -> str:
@@ -278,15 +265,15 @@ def policy_finding(stats: Sequence[Stat], sweep: Sweep, policy: str) -> str:
     findings = [axis_finding(stats, sweep, a, policy) for a in axes]
     diverged = [f"{a.name}={show_value(a, a.values[i])} ({c.diverged}/{c.seeds})" for a in axes
                 for i, c in enumerate(_axis_stats(stats, a, policy)) if c is not None and c.diverged]
-    head = f"**{DISPLAY_NAMES[policy]}** (base-case summed IAE {ref.mean:.3g} rad s)."
+    head = f"**{policy_label(policy)}** (base-case summed IAE {ref.mean:.3g} rad s)."
     tail = ("Diverged at: " + ", ".join(diverged) + ".") if diverged else \
         "No episode diverged anywhere in the swept ranges."
     return head + "\n" + "\n".join(f"- {f}" for f in findings) + "\n- " + tail
 
 
-def _axis_policy_names(axis: SweepAxis, policies: Sequence[str]) -> str:
-    names = [DISPLAY_NAMES[p] for p in (axis.policies or policies) if p in policies]
-    return ", ".join(names) if names else "none run (" + ", ".join(axis.policies or ()) + " not available)"
+def _axis_policy_names(axis: SweepAxis, ran: Sequence[str]) -> str:
+    names = [policy_label(p) for p in ran if axis.applies_to(p)]
+    return ", ".join(names) if names else f"none run (no {axis.kind} policy available)"
 
 
 def readme(sweep: Sweep, stats: Sequence[Stat], report: SweepReport, command: str,
@@ -294,7 +281,7 @@ def readme(sweep: Sweep, stats: Sequence[Stat], report: SweepReport, command: st
     """The generated ``README.md`` of a sweep report."""
     base = sweep.base
     seeds = f"{sweep.seed}..{sweep.seed + sweep.seeds - 1}" if sweep.seeds > 1 else f"{sweep.seed}"
-    ran = f"`{command}`" if command else "`ffsm_gym.sweep.run_sweep` (Python)"
+    ran = f"`{command}`" if command else "`ffsm_lab.sweep.run.run_sweep` (Python)"
     axes_rows = "\n".join(
         f"| `{a.name}` | {', '.join(show_value(a, v, unit=False) for v in a.values)} | {a.unit} | {a.label} "
         f"(sets {', '.join(f'`{f}`' for f in a.fields)}) | {_axis_policy_names(a, report.policies)} |"
@@ -309,14 +296,14 @@ def readme(sweep: Sweep, stats: Sequence[Stat], report: SweepReport, command: st
         "",
         "## What ran",
         "",
-        f"- **Base case**: scenario `{base.scenario}` ({EVAL_SCENARIOS[base.scenario].label}), "
+        f"- **Base case**: scenario `{base.scenario}` ({CASES[base.scenario].label}), "
         f"gains `{base.gains}`; disturbance {base.amplitude:g} N m at {base.frequency:g} rad/s from "
         f"t = {base.onset:g} s; plant masses x{base.mass_scale:g}, inertias x{base.inertia_scale:g}, joint "
         f"friction x{base.friction_scale:g} of the default; noise std {base.noise_std:g}; payload "
-        f"{'on' if base.payload else 'off'}; residual agent period {base.period} steps; {base.duration:g} s "
+        f"{'on' if base.payload else 'off'}; learned agents' period {base.period} steps; {base.duration:g} s "
         "episodes at 1 ms.",
         f"- **Seeds**: {sweep.seeds} per point (seeds {seeds}). The disturbance phase is {phase}.",
-        f"- **Policies**: {', '.join(DISPLAY_NAMES[p] for p in report.policies)}."
+        f"- **Policies**: {', '.join(policy_label(p) for p in report.policies)}."
         + "".join(f" Note: {n}." for n in report.notes),
         "- **Metric**: IAE, ISE, IATE as true integrals over the whole episode, summed over the three "
         "coordinates; mean, std and min..max over the seeds that did not diverge (a diverged episode "
@@ -336,9 +323,9 @@ def readme(sweep: Sweep, stats: Sequence[Stat], report: SweepReport, command: st
         "",
     ]
     if any(a.name == "period" for a in sweep.axes):
-        lines += ["Every agent period but the one it was trained at (see the note above; the shipped "
-                  "agent's is 10 steps = 10 ms) is outside the residual agent's training distribution: the "
-                  "`period` axis shows how the trained agent copes, not a tuned design.", ""]
+        lines += ["Every agent period but the one it was trained at (see the notes above) is outside a "
+                  "learned agent's training distribution: the `period` axis shows how the trained agent "
+                  "copes, not a tuned design.", ""]
     lines += ["## Findings (generated from the data)", "", best_counts(stats, sweep), ""]
     lines += [policy_finding(stats, sweep, p) + "\n" for p in report.policies
               if any(s.policy == p for s in stats)]
@@ -355,8 +342,8 @@ def readme(sweep: Sweep, stats: Sequence[Stat], report: SweepReport, command: st
               "- `metrics.csv`: tidy long, one row per point, seed, joint and metric ("
               + ", ".join(KEPT_METRICS) + "; true-integral convention, full window, 6 significant "
               "digits); columns "
-              + ", ".join(f"`{c}`" for c in METRICS_COLUMNS) + ". `value` is the swept value (payload: "
-              "0 = off, 1 = on).",
+              + ", ".join(f"`{c}`" for c in CSV_COLUMNS) + "; `case` is the point, `<axis>=<value>` "
+              "(payload: 0 = off, 1 = on).",
               "- `summary.csv`: " + ", ".join(f"`{c}`" for c in SUMMARY_COLUMNS)
               + ", for ISE, IAE, IATE summed over the joints.",
               "- `iae_<axis>.png`: the figures above.",

@@ -1,0 +1,86 @@
+"""The controllers as named policies, and the one place a controller is built (:func:`make_controller`).
+
+:data:`CONTROLLERS` is the table every command reads (``evaluate.py --policy``, the sweeps, the reports).
+
+Adding a controller: write its class (a :class:`~baselines.controllers.SlidingModeController` with a
+``name``, a ``label`` and a gains type with presets) and add a :class:`ControllerSpec` to
+:data:`CONTROLLERS`; every command picks it up.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Final
+
+from baselines.controllers import FOSMC, LSMC, LnSMC, SlidingModeController, TDLnSMC
+from baselines.gains import DEFAULT_PRESET
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A controller as a policy: its name, its label, its class and how its gains are chosen.
+
+    Attributes:
+        cls: the controller class.
+        name: the policy name (default: the class's ``name``).
+        label: the name in tables and figures (default: the class's ``label``).
+        preset: a fixed gain preset; ``None``: the evaluation case's (``paper-high`` by default,
+            ``paper-low`` in the paper's low-gain cases), so the paper's laws follow the case.
+        options: constructor keywords beyond the gains.
+        summary: one line for ``--help`` and reports.
+        paper: one of the four methods of the paper (the paper study reproduces those).
+    """
+
+    cls: type[SlidingModeController[Any]]
+    name: str = ""
+    label: str = ""
+    preset: str | None = None
+    options: Mapping[str, Any] = field(default_factory=dict)
+    summary: str = ""
+    paper: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "name", self.name or self.cls.name)
+        object.__setattr__(self, "label", self.label or self.cls.label)
+        if self.preset is not None and self.preset not in self.cls.gains_type.PRESET_VALUES:
+            raise ValueError(f"controller {self.name!r}: unknown preset {self.preset!r}; valid presets: "
+                             f"{list(self.cls.gains_type.PRESET_VALUES)}")
+
+    def build(self, env: Any, preset: str | None = None, /, **overrides: Any) -> SlidingModeController[Any]:
+        """Build the controller for ``env`` (see :func:`make_controller`)."""
+        chosen = preset if preset is not None else (self.preset or DEFAULT_PRESET)
+        return self.cls.from_env(env, chosen, **{**self.options, **overrides})
+
+
+#: The controllers by policy name, in table order.
+CONTROLLERS: Final[dict[str, ControllerSpec]] = {s.name: s for s in (
+    ControllerSpec(TDLnSMC, summary="the paper's time-delay logarithmic SMC", paper=True),
+    ControllerSpec(LnSMC, summary="logarithmic SMC", paper=True),
+    ControllerSpec(LSMC, summary="linear SMC", paper=True),
+    ControllerSpec(FOSMC, summary="fractional-order SMC (Grunwald-Letnikov)", paper=True),
+)}
+
+
+def make_controller(name: str, env: Any, /, preset: str | None = None,
+                    **overrides: Any) -> SlidingModeController[Any]:
+    """Build the controller ``name`` (a key of :data:`CONTROLLERS`) for ``env``.
+
+    Args:
+        name: e.g. ``"tdlnsmc"``.
+        env: a ``FFSMTrack-v0`` env (wrapped or not; a vector env's ``template``): its nominal
+            model, ``dt`` and torque limit.
+        preset: the gain preset (``"paper-high"``: table 2, ``"paper-low"``: table 4, ...);
+            ``None``: the controller's own preset, else ``"paper-high"``.
+        **overrides: gains to override (e.g. ``k3=2.0``) and constructor keywords (``memory`` for
+            FOSMC). ``name`` and ``env`` are positional-only, so an override called so is an
+            unknown gain.
+
+    Raises:
+        ValueError: for an unknown controller, preset or gain name (each message lists the valid
+            ones) or an out-of-range gain.
+    """
+    spec = CONTROLLERS.get(name) if isinstance(name, str) else None
+    if spec is None:
+        raise ValueError(f"unknown controller {name!r}; valid: {list(CONTROLLERS)}")
+    return spec.build(env, preset, **overrides)

@@ -1,0 +1,194 @@
+"""Evaluate policies by name on evaluation cases: the work of ``evaluate.py``.
+
+:func:`evaluate_policy` runs one policy on one case through :func:`ffsm_lab.rollout.run_episodes`;
+:func:`run_evaluation` is the command's whole job (select the policies, evaluate, write the outputs,
+format the table).
+
+Typical use::
+
+    from ffsm_lab.evaluate import evaluate_policy
+    from ffsm_lab.registry import get_case
+    from ffsm_lab.tables import format_table
+    ev = evaluate_policy("tdlnsmc", get_case("time-varying"), n_episodes=8, seed=0)
+    print(format_table(ev.rows, convention="integral"))
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from ffsm_gym.files import atomic_directory
+from ffsm_gym.metrics import MetricRow
+from ffsm_lab.records import write_metrics_csv, write_trajectories
+from ffsm_lab.registry import EvalCase, get_case, get_policy, make_policy, policies
+from ffsm_lab.rollout import DEFAULT_THREADS, EpisodeResult, run_episodes
+from ffsm_lab.tables import convention_label, format_table
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """The episodes of one policy (label) on one case (name)."""
+
+    policy: str
+    case: str
+    result: EpisodeResult = field(repr=False)
+
+    @property
+    def rows(self) -> list[MetricRow]:
+        """The metric rows, labelled with the policy and the case."""
+        return [r._replace(policy=self.policy, case=self.case) for r in self.result.rows]
+
+
+def evaluate_policy(policy: str, case: EvalCase, n_episodes: int = 1, seed: int | None = None, *,
+                    gains_preset: str | None = None, gains: Mapping[str, float] | None = None,
+                    model_path: str | Path | None = None, label: str | None = None,
+                    env_overrides: Mapping[str, Any] | None = None, **run_kwargs: Any) -> Evaluation:
+    """Run :func:`~ffsm_lab.rollout.run_episodes` for a policy by name on an :class:`EvalCase`.
+
+    Args:
+        policy: a policy name (:func:`ffsm_lab.registry.policies`).
+        case: the case.
+        n_episodes: number of episodes.
+        seed: seed of episode 0 (``None``: the case's default seed).
+        gains_preset: overrides the case's preset (for policies that follow the case's gains).
+        gains: gain overrides (controllers only).
+        model_path: the model directory of a learned policy (default: its shipped model).
+        label: the policy label of the rows (default: ``policy``).
+        env_overrides: env keywords on top of the case's (e.g. ``duration``).
+        **run_kwargs: ``batch_size``, ``keep_trajectories``, ``progress``, ``onset``,
+            ``num_threads`` of :func:`~ffsm_lab.rollout.run_episodes`.
+
+    Raises:
+        ValueError: for an unknown policy, preset or gain (before any env is built).
+        FileNotFoundError: if a learned policy's model is missing.
+    """
+    entry = get_policy(policy)
+    if (missing := entry.available(model_path)) is not None:
+        raise FileNotFoundError(f"{missing} (train it first, or pass --model PATH)")
+    preset = case.gains if gains_preset is None else gains_preset
+    label = policy if label is None else label
+    seed = case.default_seed if seed is None else seed
+    result = run_episodes(lambda venv: make_policy(policy, venv, preset, gains, model_path),
+                          case.env_kwargs(**dict(env_overrides or {})), n_episodes, seed,
+                          label=f"{label} / {case.name}", **run_kwargs)
+    return Evaluation(label, case.name, result)
+
+
+def select_policies(policy: str) -> tuple[list[str], list[str]]:
+    """Resolve ``"all"`` (every controller, plus each learned policy whose shipped model exists) or one name.
+
+    Returns:
+        ``(policies, skipped)``, ``skipped`` holding a reason per policy left out.
+
+    Raises:
+        ValueError: for an unknown policy (listing the valid ones).
+    """
+    if policy != "all":
+        get_policy(policy)
+        return [policy], []
+    chosen, skipped = [], []
+    for name, entry in policies().items():
+        reason = entry.available()
+        if reason is None:
+            chosen.append(name)
+        else:
+            skipped.append(reason)
+    return chosen, skipped
+
+
+def write_outputs(out_dir: str | Path, evaluations: Sequence[Evaluation], plots: bool = True) -> Path:
+    """Write ``metrics.csv``, ``trajectories.npz`` and (``plots``) the figures into ``out_dir``, atomically.
+
+    Figures, per case: ``<case>_angles.png``, ``<case>_errors.png``, ``<case>_torques.png``
+    (episode 0 of every policy overlaid).
+
+    Returns:
+        ``out_dir`` as a path.
+    """
+    with atomic_directory(out_dir) as tmp:
+        write_metrics_csv(tmp / "metrics.csv", [r for ev in evaluations for r in ev.rows])
+        write_trajectories(tmp / "trajectories.npz", [(ev.policy, ev.case, j, traj) for ev in evaluations
+                                                      for j, traj in ev.result.trajectories.items()])
+        if plots:
+            save_standard_figures(tmp, evaluations)
+    return Path(out_dir)
+
+
+def save_standard_figures(directory: Path, evaluations: Sequence[Evaluation], title: str = "") -> list[Path]:
+    """Save angle, error and torque figures of episode 0 per case into ``directory``."""
+    from ffsm_lab import plots
+    from ffsm_lab.registry import CASES
+
+    paths = []
+    for case in dict.fromkeys(ev.case for ev in evaluations):
+        group = [ev for ev in evaluations if ev.case == case and 0 in ev.result.trajectories]
+        if not group:
+            continue
+        trajs = {ev.policy: ev.result.trajectories[0] for ev in group}
+        onset = group[0].result.onset
+        head = title or (CASES[case].label if case in CASES else case)
+        for kind in plots.STANDARD_KINDS:
+            path = directory / f"{case}_{kind}.png"
+            plots.plot_joints(trajs, kind, path, onset=onset, title=head)
+            paths.append(path)
+    return paths
+
+
+@dataclass(frozen=True)
+class EvaluateOptions:
+    """Options of ``evaluate.py`` (one field per flag; defaults equal the env's)."""
+
+    policy: str = "tdlnsmc"  #: a policy name, or ``"all"``
+    scenario: str = "time-varying"  #: an evaluation case (:data:`ffsm_lab.registry.CASES`)
+    gains: str | None = None  #: gain preset overriding the case's
+    episodes: int = 1  #: episodes per policy, seeded ``seed + j``
+    seed: int | None = None  #: seed of episode 0 (``None``: the case's default)
+    convention: str = "integral"  #: convention of the printed table
+    out: Path | None = None  #: output directory (``None``: write nothing)
+    plots: bool = True  #: write figures into ``out``
+    model: Path | None = None  #: a learned policy's model (default: its shipped model)
+    batch_size: int = 256  #: most episodes stepped together
+    num_threads: int | None = DEFAULT_THREADS  #: numba threads of the batched env
+    env_overrides: tuple[tuple[str, Any], ...] = ()  #: extra env keywords, e.g. ``(("duration", 2.0),)``
+    progress: bool | None = None  #: progress bar on stderr (``None``: if a tty)
+
+
+class EvaluateReport(NamedTuple):
+    """What :func:`run_evaluation` did."""
+
+    evaluations: list[Evaluation]
+    table: str  #: the printed table (with its heading)
+    skipped: list[str]  #: policies of ``"all"`` left out, with the reason
+    out_dir: Path | None
+
+
+def run_evaluation(options: EvaluateOptions) -> EvaluateReport:
+    """Evaluate the chosen policies on one case, write the outputs and format the table.
+
+    Raises:
+        ValueError: for an unknown policy, case, preset or convention.
+        FileNotFoundError: if a learned policy's model is missing.
+    """
+    case = get_case(options.scenario)
+    convention_label(options.convention)
+    one_learned = options.policy != "all" and get_policy(options.policy).kind == "learned"
+    if options.model is not None and not one_learned:
+        raise ValueError(f"--model applies to one learned --policy, not to {options.policy!r}")
+    policy_names, skipped = select_policies(options.policy)
+    evaluations = [evaluate_policy(p, case, options.episodes, options.seed, gains_preset=options.gains,
+                                   model_path=options.model, env_overrides=dict(options.env_overrides),
+                                   batch_size=options.batch_size, progress=options.progress,
+                                   num_threads=options.num_threads)
+                   for p in policy_names]
+    seed = case.default_seed if options.seed is None else options.seed
+    preset = options.gains or case.gains
+    heading = (f"{case.name}: {case.label} (case gains {preset}); {options.episodes} episode(s) from seed "
+               f"{seed}; window full\nconvention: {convention_label(options.convention)}")
+    table = heading + "\n" + format_table([r for ev in evaluations for r in ev.rows], options.convention)
+    out = None
+    if options.out is not None:
+        out = write_outputs(options.out, evaluations, plots=options.plots)
+    return EvaluateReport(evaluations, table, skipped, out)

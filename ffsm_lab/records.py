@@ -1,0 +1,124 @@
+"""Metric rows and trajectories on disk: the one tidy CSV layout of the project, written atomically.
+
+Every ``metrics.csv`` (evaluations, the paper study, the sweeps' point files and reports, the residual
+and peers reports) holds :class:`ffsm_gym.metrics.MetricRow` rows with the columns
+:data:`CSV_COLUMNS`, one row per policy, case, episode, joint, metric, convention and window.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+
+from ffsm_gym.files import atomic_file
+from ffsm_gym.metrics import MetricRow
+
+#: Columns of every ``metrics.csv``, in order (the fields of :class:`~ffsm_gym.metrics.MetricRow`).
+CSV_COLUMNS: Final = ("policy", "case", "episode", "seed", "steps", "diverged", "joint", "metric",
+                      "convention", "window", "value", "unit")
+#: Fields of the saved trajectories (:func:`write_trajectories`).
+TRAJECTORY_FIELDS: Final = ("t", "q", "qr", "error", "tau", "saturated", "diverged")
+
+
+def _value_text(value: float, digits: int | None) -> str:
+    return repr(value) if digits is None else f"{value:.{digits}g}"
+
+
+def write_metrics_csv(path: str | Path, rows: Iterable[MetricRow], digits: int | None = None) -> None:
+    """Write ``rows`` as a tidy long CSV with the columns :data:`CSV_COLUMNS`, atomically.
+
+    Args:
+        path: the file.
+        rows: the rows.
+        digits: significant digits of ``value`` (``None``: every digit, ``repr``).
+    """
+    with atomic_file(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(CSV_COLUMNS)
+        writer.writerows((r.policy, r.case, r.episode, r.seed, r.steps, int(r.diverged), r.joint, r.metric,
+                          r.convention, r.window, _value_text(r.value, digits), r.unit) for r in rows)
+
+
+def read_metrics_csv(path: str | Path) -> list[MetricRow]:
+    """Read a file written by :func:`write_metrics_csv`.
+
+    Raises:
+        ValueError: naming the file if it is not such a file.
+    """
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        if next(reader, None) != list(CSV_COLUMNS):
+            raise ValueError(f"{path}: not a metrics file (its header is not {', '.join(CSV_COLUMNS)})")
+        try:
+            return [MetricRow(joint=r[6], metric=r[7], convention=r[8], window=r[9], value=float(r[10]),
+                              unit=r[11], policy=r[0], case=r[1], episode=int(r[2]), seed=int(r[3]),
+                              steps=int(r[4]), diverged=r[5] in ("1", "True")) for r in reader]
+        except (IndexError, ValueError) as exc:
+            raise ValueError(f"{path}: malformed row: {exc}") from None
+
+
+def select(rows: Iterable[MetricRow], **fields: Any) -> list[MetricRow]:
+    """The rows whose fields equal ``fields`` (a value may also be a tuple or set of accepted values)."""
+    out = []
+    for r in rows:
+        for name, want in fields.items():
+            have = getattr(r, name)
+            if isinstance(want, tuple | set | frozenset | list):
+                if have not in want:
+                    break
+            elif have != want:
+                break
+        else:
+            out.append(r)
+    return out
+
+
+def per_episode(rows: Iterable[MetricRow], metric: str, convention: str = "integral", window: str = "full",
+                joints: Sequence[str] | None = None, include_diverged: bool = False) -> dict[int, float]:
+    """Episode -> ``metric`` summed over ``joints`` (all if ``None``) of one policy's and case's rows.
+
+    Tracking metrics are taken in ``convention``; torque metrics have the convention ``"-"``.
+    Diverged episodes are left out unless ``include_diverged``.
+    """
+    out: dict[int, float] = {}
+    for r in rows:
+        if r.metric != metric or r.window != window or r.convention not in (convention, "-"):
+            continue
+        if (joints is not None and r.joint not in joints) or (r.diverged and not include_diverged):
+            continue
+        out[r.episode] = out.get(r.episode, 0.0) + r.value
+    return out
+
+
+def mean_per_joint(rows: Iterable[MetricRow], metric: str, convention: str = "integral",
+                   window: str = "full") -> dict[str, float]:
+    """Joint -> the mean of ``metric`` over the non-diverged episodes (NaN if none) of one policy's rows."""
+    values: dict[str, list[float]] = {}
+    for r in rows:
+        if r.metric == metric and r.window == window and r.convention in (convention, "-"):
+            values.setdefault(r.joint, [])
+            if not r.diverged:
+                values[r.joint].append(r.value)
+    return {j: float(np.mean(v)) if v else math.nan for j, v in values.items()}
+
+
+def write_trajectories(path: str | Path, trajectories: Iterable[tuple[str, str, int, Any]]) -> None:
+    """Write trajectories to ``.npz`` atomically: arrays ``<policy>|<case>|<episode>|<field>``.
+
+    Args:
+        path: the file.
+        trajectories: ``(policy, case, episode, trajectory)`` tuples, the trajectory a
+            :class:`~ffsm_lab.rollout.Trajectory`. Fields: :data:`TRAJECTORY_FIELDS` (``t`` [s],
+            ``q``, ``qr``, ``error`` [rad], ``tau`` [N m], ``saturated``, ``diverged``).
+    """
+    arrays: dict[str, np.ndarray] = {}
+    for policy, case, episode, traj in trajectories:
+        for name in TRAJECTORY_FIELDS:
+            arrays[f"{policy}|{case}|{episode}|{name}"] = np.asarray(getattr(traj, name))
+    with atomic_file(path, "wb") as f:
+        np.savez_compressed(f, **arrays)

@@ -1,0 +1,62 @@
+"""One registry: a controller added to ``baselines`` reaches ``evaluate.py``, ``--policy all``, sweeps."""
+
+from typing import ClassVar
+
+import pytest
+
+import baselines
+from baselines.controllers import SlidingModeController
+from baselines.gains import Gains, LSMCGains
+from baselines.registry import ControllerSpec
+from baselines.surfaces import LinearSurface, SlidingSurface
+from ffsm_lab import registry
+from ffsm_lab.records import read_metrics_csv
+from ffsm_lab.sweep import run, spec
+
+TINY = spec.BaseCase(duration=0.2, onset=0.05)
+
+
+class HalfGainSMC(SlidingModeController[LSMCGains]):
+    """A fifth controller: LSMC's surface with half its reaching gain."""
+
+    name: ClassVar[str] = "half"
+    label: ClassVar[str] = "Half-gain SMC"
+    gains_type: ClassVar[type[Gains]] = LSMCGains
+
+    def _make_surface(self) -> SlidingSurface:
+        return LinearSurface(self.gains.k1)
+
+    def _reaching_gain(self) -> float:
+        return 0.5 * self.gains.k2
+
+
+@pytest.fixture
+def with_half(monkeypatch):
+    monkeypatch.setitem(baselines.CONTROLLERS, "half", ControllerSpec(HalfGainSMC, summary="test controller"))
+
+
+def test_the_registry_assembles_controllers_and_learned_policies():
+    table = registry.policies()
+    assert list(table)[:4] == ["tdlnsmc", "lnsmc", "lsmc", "fosmc"]
+    assert table["tdlnsmc"].label == "TD-LnSMC" and table["tdlnsmc"].paper
+    assert table["residual-ppo"].kind == "learned" and not table["residual-ppo"].follows_case_gains
+
+
+def test_a_new_controller_runs_through_evaluate_py(with_half, evaluate_cli, tmp_path, capsys):
+    out = tmp_path / "ev"
+    assert evaluate_cli.main(["--policy", "half", "--duration", "0.2", "--out", str(out), "--no-plots"]) == 0
+    table = capsys.readouterr().out
+    assert table.splitlines()[2].split()[-1] == "half"
+    rows = read_metrics_csv(out / "metrics.csv")
+    assert {r.policy for r in rows} == {"half"} and len(rows) > 0
+    assert evaluate_cli.main(["--policy", "all", "--duration", "0.2", "--out", str(tmp_path / "all"),
+                              "--no-plots"]) == 0
+    assert "half" in {r.policy for r in read_metrics_csv(tmp_path / "all" / "metrics.csv")}
+
+
+def test_a_new_controller_is_swept_and_labelled(with_half, tmp_path):
+    sweep = spec.make_sweep("tiny", {"amplitude": (15.0, 60.0)}, seeds=1, base=TINY)
+    report = run.run_sweep(sweep, tmp_path, log=None, plots=False)
+    assert "half" in report.policies
+    readme = (tmp_path / "README.md").read_text()
+    assert "**Half-gain SMC**" in readme
