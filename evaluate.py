@@ -1,20 +1,23 @@
-"""Evaluate the sliding-mode controllers and the residual PPO agent on FFSMTrack-v0.
+"""Evaluate the controllers and the learned residual agents on FFSMTrack-v0; run the studies and sweeps.
 
 A thin CLI: the work lives in :func:`ffsm_lab.evaluate.run_evaluation`,
-:func:`ffsm_lab.paper.run.run_paper_study` and :func:`ffsm_lab.sweep.run.run_sweep`.
+:func:`ffsm_lab.paper.run.run_paper_study`, :func:`ffsm_lab.sweep.run.run_sweep` and
+:func:`ffsm_lab.tuning.tune`.
 
 Examples::
 
-    python evaluate.py --policy all                  # the four controllers (+ residual-ppo if trained)
+    python evaluate.py --policy all                  # every policy on the paper's time-varying case
     python evaluate.py --episodes 1000               # TD-LnSMC, 1000 episodes, batched
-    python evaluate.py --study paper --out reports/paper   # regenerate the paper study report
-    python evaluate.py --sweep default               # the robustness sweep report (reports/robustness)
+    python evaluate.py --policy all --scenario randomized --episodes 50   # the held-out case
+    python evaluate.py --policy tdlnsmc --env-kwargs payload:True noise_std:0.01
+    python evaluate.py --study paper                 # regenerate reports/paper
+    python evaluate.py --sweep default               # regenerate reports/robustness
+    python evaluate.py --tune tdlnsmc --trials 200   # tune TD-LnSMC's gains (Optuna)
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import shlex
 import sys
 import time
@@ -23,56 +26,54 @@ from typing import Final
 
 from baselines.gains import PRESETS
 from ffsm_gym.metrics import CONVENTIONS
+from ffsm_lab.cli import (
+    check_env_kwargs,
+    nonnegative_int,
+    parse_env_kwargs,
+    positive_float,
+    positive_int,
+)
 from ffsm_lab.evaluate import EvaluateOptions, run_evaluation
-from ffsm_lab.registry import CASES, policies
+from ffsm_lab.registry import CASES, get_case, policies
 from ffsm_lab.rollout import DEFAULT_THREADS
 from ffsm_lab.sweep.spec import AXES, SWEEPS
 
-#: The repository's report directories (the defaults of --study and --sweep default).
+#: The repository's report directories (the defaults of --study, --sweep default and --report).
 REPORTS: Final = Path(__file__).resolve().parent / "reports"
+#: Where --tune --write-preset writes by default: the package's tuned presets in the repository.
+PRESETS_DIR: Final = Path(__file__).resolve().parent / "baselines" / "tuned"
 
 EPILOG = """\
 the paper study (MODEL.md sections 4-6; about a minute):
   python evaluate.py --study paper [--out reports/paper]
 regenerates reports/paper/ (README.md report, figures, metrics.csv). Only --out and --seed apply.
 
-robustness sweeps (ffsm_lab.sweep; the default one takes about 3 minutes on 2 cores):
-  python evaluate.py --sweep default [--out reports/robustness] [--seeds N] [--axes a,b]
-  python evaluate.py --sweep quick [--out DIR]     # 2 values per axis, 1 seed: a smoke test
+robustness sweeps (ffsm_lab.sweep; the default one takes a few minutes on 2 cores):
+  python evaluate.py --sweep default [--out reports/robustness] [--episodes N] [--axes a,b]
+  python evaluate.py --sweep quick [--out DIR]     # 2 values per axis, 1 episode: a smoke test
 sweeps disturbance amplitude and frequency, model mismatch, measurement noise, payload and the
 learned agents' period around the paper's time-varying case (table 2 gains), for every policy
 whose model exists; writes metrics.csv, summary.csv, one figure per axis and README.md. Finished
 points are kept in DIR/points/: an interrupted sweep (Ctrl-C) resumes where it stopped when rerun
-with the same options. Only --out, --seed, --seeds, --axes, --threads and --no-plots apply; the
-default --out is reports/robustness (default) or runs/sweep/<name>.
+with the same options. Only --out, --seed, --episodes (per point, default 3; quick: 1), --axes,
+--threads and --no-plots apply; the default --out is reports/robustness (default) or
+runs/sweep/<name>.
+
+gain tuning (ffsm_lab.tuning; Optuna, the 'tune' extra):
+  python evaluate.py --tune tdlnsmc [--trials 200] [--episodes 32] [--storage URL] [--write-preset]
+tunes the controller's gains on the residual agents' training distribution (tuning seeds from
+500000), validates the best feasible trial on seeds from 700000, and with --write-preset writes it
+as the 'tuned' preset (baselines/tuned/) with its provenance. The study lives in --storage (default
+a SQLite file in runs/tune/); rerunning the command resumes it.
+
+the classical peers (ffsm_lab.peers_report; a few minutes):
+  python evaluate.py --report peers [--out reports/peers]
+TD-LnSMC, a raised gain, the tuned gains and time-delay estimation on the nominal, constant, held-out
+randomized and noisy cases, and the estimate's filter and bound under noise.
 
 outputs: without --out, results go to runs/evaluate/<scenario>__<policy>__s<seed>__<time>/
 (metrics.csv, trajectories.npz, figures).
 """
-
-
-def positive_int(text: str) -> int:
-    """Parse a positive integer (an argparse ``type``)."""
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return value
-
-
-def nonnegative_int(text: str) -> int:
-    """Parse an integer >= 0 (an argparse ``type``: seeds)."""
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text}")
-    return value
-
-
-def positive_float(text: str) -> float:
-    """Parse a finite number > 0 (an argparse ``type``: durations in s)."""
-    value = float(text)
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
-    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -90,10 +91,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gains", default=None, choices=list(PRESETS),
                    help="gain preset of the controllers that follow the case's gains, overriding the "
                         "case's (table 2 = paper-high, table 4 = paper-low)")
-    p.add_argument("--episodes", type=positive_int, default=1,
-                   help="episodes per policy, seeded seed + j (default: 1)")
+    p.add_argument("--episodes", type=positive_int, default=None,
+                   help="episodes per policy (per sweep point; tuning: of the tuning set), seeded "
+                        "seed + j (default: 1; --sweep default 3, quick 1; --tune 32)")
     p.add_argument("--seed", type=nonnegative_int, default=None,
-                   help="seed of episode 0 (default: the case's, 0 for the paper's cases)")
+                   help="seed of episode 0 (default: the case's: 0 for the paper's cases, 900000 for "
+                        "randomized)")
+    p.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY:VALUE",
+                   help="env keywords on top of the case's, values read as Python literals (rl-zoo3's "
+                        "syntax), e.g. --env-kwargs payload:True noise_std:0.01")
     p.add_argument("--convention", default="integral", choices=list(CONVENTIONS),
                    help="convention of the printed table: integral (rad^2 s, rad s, rad s^2) or paper "
                         "(sums over the 1 ms samples) (default: integral)")
@@ -108,25 +114,45 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=positive_int, default=DEFAULT_THREADS,
                    help=f"numba threads of the batched env (default: {DEFAULT_THREADS}; more only help "
                         "on an otherwise idle machine with large batches)")
-    p.add_argument("--study", choices=["paper"], default=None,
-                   help="run the paper study instead (see below)")
-    p.add_argument("--sweep", choices=list(SWEEPS), default=None,
-                   help="run a robustness sweep instead (see below)")
-    p.add_argument("--seeds", type=positive_int, default=None,
-                   help="--sweep: episodes (seeds) per point (default: 3; quick: 1)")
+    modes = p.add_mutually_exclusive_group()
+    modes.add_argument("--study", choices=["paper"], default=None,
+                       help="run the paper study instead (see below)")
+    modes.add_argument("--sweep", choices=list(SWEEPS), default=None,
+                       help="run a robustness sweep instead (see below)")
+    modes.add_argument("--tune", default=None, metavar="CONTROLLER",
+                       help="tune a controller's gains instead (see below)")
+    modes.add_argument("--report", choices=["peers"], default=None,
+                       help="write a comparison report instead: peers = the classical peers against "
+                            "TD-LnSMC (reports/peers)")
     p.add_argument("--axes", default=None,
                    help="--sweep: comma-separated subset of the axes (default: all: "
                         + ",".join(AXES) + ")")
+    p.add_argument("--trials", type=positive_int, default=200,
+                   help="--tune: total finished trials wanted (a rerun resumes; default 200)")
+    p.add_argument("--storage", default=None,
+                   help="--tune: Optuna storage URL shared by workers (default: runs/tune/<controller>.db)")
+    p.add_argument("--write-preset", nargs="?", type=Path, const=True, default=None, metavar="PATH",
+                   help="--tune: write the tuned preset (default path: baselines/tuned/)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Parse ``argv``, run the evaluation or the study, print the result."""
+    """Parse ``argv``, run the evaluation, the study, the sweep or the tuning, print the result."""
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
     args = parser.parse_args(argv)
     start = time.perf_counter()
+    overrides = _env_overrides(parser, args)
     if args.sweep is not None:
-        return run_sweep_command(parser, args, sys.argv[1:] if argv is None else argv)
+        return run_sweep_command(parser, args, argv)
+    if args.tune is not None:
+        return run_tune_command(parser, args, argv)
+    if args.report == "peers":
+        from ffsm_lab.peers_report import run_peers
+
+        out = run_peers(args.out or REPORTS / "peers", plots=not args.no_plots, duration=args.duration)
+        print(f"wrote {out} in {time.perf_counter() - start:.1f} s")
+        return 0
     if args.study == "paper":
         from ffsm_lab.paper.run import run_paper_study
 
@@ -139,11 +165,11 @@ def main(argv: list[str] | None = None) -> int:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         seed = "default" if args.seed is None else args.seed
         out = Path("runs") / "evaluate" / f"{args.scenario}__{args.policy}__s{seed}__{stamp}"
-    overrides = () if args.duration is None else (("duration", args.duration),)
     options = EvaluateOptions(policy=args.policy, scenario=args.scenario, gains=args.gains,
-                              episodes=args.episodes, seed=args.seed, convention=args.convention, out=out,
+                              episodes=args.episodes or 1, seed=args.seed, convention=args.convention,
+                              out=out,
                               plots=not args.no_plots, model=args.model, batch_size=args.batch_size,
-                              env_overrides=overrides, progress=None, num_threads=args.threads)
+                              env_overrides=tuple(overrides.items()), progress=None, num_threads=args.threads)
     try:
         report = run_evaluation(options)
     except (FileNotFoundError, ValueError) as exc:  # a missing --model is a usage error, not a crash
@@ -155,13 +181,26 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _env_overrides(parser: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, object]:
+    """``--env-kwargs`` and ``--duration`` as env keywords, checked by building the case's env once."""
+    try:
+        overrides = parse_env_kwargs(args.env_kwargs or [])
+        if args.duration is not None:
+            overrides["duration"] = args.duration
+        if overrides:
+            check_env_kwargs(get_case(args.scenario).env_kwargs(**overrides))
+    except ValueError as exc:
+        parser.error(str(exc))
+    return overrides
+
+
 def run_sweep_command(parser: argparse.ArgumentParser, args: argparse.Namespace, argv: list[str]) -> int:
     """Run ``--sweep`` (see :mod:`ffsm_lab.sweep.run`); Ctrl-C keeps the finished points."""
     from ffsm_lab.sweep.run import run_sweep
     from ffsm_lab.sweep.spec import get_sweep
 
     try:
-        sweep = get_sweep(args.sweep, seeds=args.seeds, seed=args.seed or 0,
+        sweep = get_sweep(args.sweep, seeds=args.episodes, seed=args.seed or 0,
                           axes=None if args.axes is None else [a.strip() for a in args.axes.split(",")])
     except ValueError as exc:
         parser.error(str(exc))
@@ -178,6 +217,40 @@ def run_sweep_command(parser: argparse.ArgumentParser, args: argparse.Namespace,
         return 130
     print(f"wrote {report.out_dir}: {report.points} points ({report.computed} evaluated, {report.reused} "
           f"reused) in {report.seconds:.1f} s")
+    return 0
+
+
+def run_tune_command(parser: argparse.ArgumentParser, args: argparse.Namespace, argv: list[str]) -> int:
+    """Run ``--tune`` (see :mod:`ffsm_lab.tuning`); Ctrl-C keeps the finished trials in the storage."""
+    from ffsm_lab.tuning import TUNING_EPISODES, TuneSettings, tune, write_preset
+
+    settings = TuneSettings(controller=args.tune, trials=args.trials, storage=args.storage,
+                            episodes=args.episodes or TUNING_EPISODES, duration=args.duration,
+                            seed=args.seed or 0,
+                            progress=sys.stderr.isatty())
+    try:
+        report = tune(settings)
+    except ImportError as exc:
+        parser.error(str(exc))
+    except ValueError as exc:
+        parser.error(str(exc))
+    except KeyboardInterrupt:
+        print("\ninterrupted: finished trials are kept in the study's storage; rerun the same command to "
+              "resume", file=sys.stderr)
+        return 130
+    gains = ", ".join(f"{k} = {v:.4g}" for k, v in report.gains.items())
+    print(f"{report.trials} trials ({report.feasible} feasible) in {report.storage}; best feasible: {gains}")
+    for name, score in (("tuning", report.tuning), ("validation", report.validation)):
+        print(f"  {name}: objective {score.objective:.4f} (IAE {score.iae:.3f}, IATE {score.iate:.3f} of "
+              f"TD-LnSMC's), ISE {score.ise_ratio:.3f}x, torque TV {score.tv_ratio:.3f}x")
+    if args.write_preset is not None:
+        from baselines import CONTROLLERS
+        from baselines.gains import TUNED
+
+        gains_type = CONTROLLERS[args.tune].cls.gains_type
+        path = PRESETS_DIR / f"{TUNED}-{gains_type.__name__}.json" if args.write_preset is True \
+            else args.write_preset
+        print(f"wrote {write_preset(path, settings, report, shlex.join(['python', 'evaluate.py', *argv]))}")
     return 0
 
 

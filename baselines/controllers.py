@@ -38,7 +38,7 @@ from baselines.surfaces import (
     TimeDelaySurface,
 )
 from ffsm_gym.dynamics import ChainModel, bias_force, jit, mass_matrix
-from ffsm_gym.task import MAX_EPISODE_STEPS, split_observation
+from ffsm_gym.task import MAX_EPISODE_STEPS, Observation, split_observation
 
 #: [samples] default GL window of :class:`FOSMC`: the full default episode (20 s at 1 ms), i.e. the
 #: exact GL sums (the measured effect of shorter windows: ``docs/fosmc_memory.md``).
@@ -191,6 +191,7 @@ class SlidingModeController(ABC, Generic[G]):
             raise ValueError(f"observation must be 1-D or 2-D (B, obs_dim), got shape {obs.shape}")
         o = split_observation(obs[None] if single else obs, self.n_dof)
         nb = o.q.shape[0]
+        mask = None
         if episode_start is not None:
             try:
                 flags = np.asarray(episode_start)
@@ -216,7 +217,22 @@ class SlidingModeController(ABC, Generic[G]):
         coupling, inertia = self._tiles(nb)
         action = computed_torque_action(coupling, inertia, o.q, o.qdot, o.qr_ddot, a_eq, s,
                                         self.k_reach, self.torque_limit)
+        action = self._compensate(o, action, mask)
         return (action[0] if single else action), None
+
+    def _compensate(self, o: Observation, action: np.ndarray, start: np.ndarray | None) -> np.ndarray:
+        """Add a compensation term to the law's normalized torque ``action`` ``(B, n)`` (none here).
+
+        ``start`` flags the elements whose episode starts now (``None``: none).
+        """
+        return action
+
+    def applied(self, action: np.ndarray) -> None:  # noqa: B027 - memoryless default
+        """Be told the normalized command actually sent to the plant at this step, ``(B, n)``.
+
+        A residual on top of the controller changes the command; a controller that estimates from
+        the applied torque (:class:`baselines.tde.TDLnSMCTDE`) must know it. Others ignore it.
+        """
 
     def _tiles(self, nb: int) -> tuple[np.ndarray, np.ndarray]:
         """Nominal ``A`` and ``I_k`` broadcast to a batch of ``nb`` (cached per size)."""

@@ -1,21 +1,27 @@
-"""Gains of the four sliding-mode controllers, as frozen dataclasses with named presets.
+"""Gains of the sliding-mode controllers, as frozen dataclasses with named presets.
 
-The presets are the paper's tables 2 ("high", the default) and 4 ("low"), as restated in
-``shared/MODEL.md`` section 5. Units follow from the surfaces of :mod:`baselines.surfaces` with
+The paper's presets are its tables 2 ("paper-high", the default) and 4 ("paper-low"), as restated in
+``shared/MODEL.md`` section 5. A gains class may also have tuned presets, read from
+``baselines/tuned/<preset>-<class>.json`` (package data, written by ``python evaluate.py --tune``
+with the tuning's provenance). Units follow from the surfaces of :mod:`baselines.surfaces` with
 angles in rad and time in s.
 """
 
 from __future__ import annotations
 
+import importlib.resources
+import json
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar, Final, Self
 
 from ffsm_gym.checks import check_finite
 
-#: Names of the gain presets; the first is the default.
+#: Names of the paper's gain presets (every controller has them); the first is the default.
 PRESETS: Final = ("paper-high", "paper-low")
 DEFAULT_PRESET: Final = PRESETS[0]
+#: Name of the tuned preset (``python evaluate.py --tune``).
+TUNED: Final = "tuned"
 
 #: Largest accepted positive gain (in its own unit: 1/s, 1/rad, rad/s, ...). The paper's gains are
 #: below 20; a gain of 1e6 already exceeds any stable sampled design at dt >= 1 us, and much larger
@@ -40,6 +46,8 @@ class Gains:
 
     RULES: ClassVar[Mapping[str, str]] = {}
     PRESET_VALUES: ClassVar[Mapping[str, Mapping[str, float]]] = {}
+    #: Tuning ranges ``name -> (low, high, log)``: a log-uniform range if ``log`` (empty: not tunable).
+    SEARCH: ClassVar[Mapping[str, tuple[float, float, bool]]] = {}
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -49,6 +57,20 @@ class Gains:
             if not ok(x):
                 raise ValueError(f"{label} {message}, got {getattr(self, f.name)!r}")
             object.__setattr__(self, f.name, x)
+
+    @classmethod
+    def preset_file(cls, preset: str) -> Any:
+        """The package resource of a tuned preset: ``baselines/tuned/<preset>-<class>.json``."""
+        return importlib.resources.files("baselines") / "tuned" / f"{preset}-{cls.__name__}.json"
+
+    @classmethod
+    def presets(cls) -> dict[str, Mapping[str, float]]:
+        """Every preset of this class: the paper's and the tuned ones found in the package."""
+        out = dict(cls.PRESET_VALUES)
+        tuned = cls.preset_file(TUNED)
+        if tuned.is_file():
+            out[TUNED] = json.loads(tuned.read_text())["gains"]
+        return out
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
@@ -66,9 +88,10 @@ class Gains:
                 names no gain of this method (the message lists the valid ones), or if a gain
                 is out of range.
         """
-        if not isinstance(name, str) or name not in cls.PRESET_VALUES:
-            raise ValueError(f"unknown gain preset {name!r}; valid presets: {list(cls.PRESET_VALUES)}")
-        return cls(**cls.PRESET_VALUES[name]).replace(**overrides)
+        presets = cls.presets()
+        if not isinstance(name, str) or name not in presets:
+            raise ValueError(f"unknown gain preset {name!r}; valid presets: {list(presets)}")
+        return cls(**presets[name]).replace(**overrides)
 
     def replace(self, /, **overrides: float) -> Self:
         """Return a copy with the given gains replaced (validated like the constructor).
@@ -147,6 +170,12 @@ class TDLnSMCGains(Gains):
         "paper-high": {"k1": 12.445, "k2": 0.485, "k3": 11.165, "k4": 0.86, "beta": 0.925},  # table 2
         "paper-low": {"k1": 0.7, "k2": 0.7, "k3": 0.7, "k4": 0.6, "beta": 0.925},  # table 4
     }
+    #: Tuning ranges, log-uniform but ``k4``: up to an effective reaching gain ``k3 / (1 - k4)`` of
+    #: 2e4 1/s, far past the stability of the 1 ms sampled loop (a first study with ``k3 <= 100`` ended
+    #: on that bound).
+    SEARCH: ClassVar[Mapping[str, tuple[float, float, bool]]] = {
+        "k1": (1.0, 100.0, True), "k2": (0.01, 20.0, True), "k3": (1.0, 1000.0, True),
+        "k4": (0.0, 0.95, False), "beta": (0.1, 10.0, True)}
 
 
 @dataclass(frozen=True)

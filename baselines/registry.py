@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 from typing import Any, Final
 
 from baselines.controllers import FOSMC, LSMC, LnSMC, SlidingModeController, TDLnSMC
-from baselines.gains import DEFAULT_PRESET
+from baselines.gains import DEFAULT_PRESET, TUNED, TDLnSMCGains
+from baselines.tde import TDLnSMCTDE
 
 
 @dataclass(frozen=True)
@@ -43,9 +44,9 @@ class ControllerSpec:
     def __post_init__(self) -> None:
         object.__setattr__(self, "name", self.name or self.cls.name)
         object.__setattr__(self, "label", self.label or self.cls.label)
-        if self.preset is not None and self.preset not in self.cls.gains_type.PRESET_VALUES:
+        if self.preset is not None and self.preset not in (presets := self.cls.gains_type.presets()):
             raise ValueError(f"controller {self.name!r}: unknown preset {self.preset!r}; valid presets: "
-                             f"{list(self.cls.gains_type.PRESET_VALUES)}")
+                             f"{list(presets)}")
 
     def build(self, env: Any, preset: str | None = None, /, **overrides: Any) -> SlidingModeController[Any]:
         """Build the controller for ``env`` (see :func:`make_controller`)."""
@@ -59,6 +60,11 @@ CONTROLLERS: Final[dict[str, ControllerSpec]] = {s.name: s for s in (
     ControllerSpec(LnSMC, summary="logarithmic SMC", paper=True),
     ControllerSpec(LSMC, summary="linear SMC", paper=True),
     ControllerSpec(FOSMC, summary="fractional-order SMC (Grunwald-Letnikov)", paper=True),
+    ControllerSpec(TDLnSMCTDE, summary="peer: TD-LnSMC plus a time-delay estimate of the lumped uncertainty"),
+    # The tuned peer exists once its preset is committed (python evaluate.py --tune tdlnsmc).
+    *([ControllerSpec(TDLnSMC, "tdlnsmc-tuned", "TD-LnSMC (tuned)", preset=TUNED,
+                      summary="peer: TD-LnSMC with gains tuned on the training distribution")]
+      if TUNED in TDLnSMCGains.presets() else []),
 )}
 
 

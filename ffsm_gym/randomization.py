@@ -5,10 +5,20 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
+from typing import Final
 
 import numpy as np
 
-from ffsm_gym.params import Disturbance, UnknownDynamics, as_vector
+from ffsm_gym.checks import as_vector
+from ffsm_gym.params import Disturbance, UnknownDynamics
+
+#: Seeds of the project's random draws, disjoint by purpose: training runs use seeds from 0 (each
+#: run's sub-environments ``seed + i`` and their streams), gain tuning episodes seeds from
+#: :data:`TUNING_SEED`, validation (model selection, tuned gains) from :data:`VALIDATION_SEED`, the
+#: held-out evaluation from :data:`HELD_OUT_SEED`.
+TUNING_SEED: Final = 500_000
+VALIDATION_SEED: Final = 700_000
+HELD_OUT_SEED: Final = 900_000
 
 
 def _check_range(name: str, value: tuple[float, float], lower: float = -math.inf) -> tuple[float, float]:

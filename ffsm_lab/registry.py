@@ -15,6 +15,7 @@ from typing import Any, Final
 
 from baselines import CONTROLLERS, DEFAULT_PRESET
 from ffsm_gym.protocols import Predictor
+from ffsm_gym.randomization import HELD_OUT_SEED, Randomization
 
 #: Kinds of policy.
 CONTROLLER, LEARNED_KIND = "controller", "learned"
@@ -161,6 +162,13 @@ CASES: Final[dict[str, EvalCase]] = {c.name: c for c in (
              gains="paper-low"),
     EvalCase("noise", "time-varying, measurement noise std 0.05; the paper's controllers at table 4 gains",
              gains="paper-low", env_items=(("noise_std", 0.05),)),
+    EvalCase("noise-0.01", "time-varying, table 2 gains, measurement noise std 0.01 (rad, rad/s)",
+             env_items=(("noise_std", 0.01),)),
+    EvalCase("noise-0.05", "time-varying, table 2 gains, measurement noise std 0.05 (rad, rad/s)",
+             env_items=(("noise_std", 0.05),)),
+    EvalCase("randomized", "time-varying, disturbance and model mismatch drawn per episode from the "
+             "training distribution (Randomization() defaults), held-out seeds from 900000; table 2 gains",
+             env_items=(("randomization", Randomization()),), default_seed=HELD_OUT_SEED),
 )}
 
 

@@ -287,8 +287,9 @@ def test_make_controller_presets_and_overrides(env):
 
 
 def test_unknown_names_list_the_valid_ones(env):
-    with pytest.raises(ValueError, match=r"valid: \['tdlnsmc', 'lnsmc', 'lsmc', 'fosmc'\]"):
+    with pytest.raises(ValueError, match="pid") as info:
         make_controller("pid", env)
+    assert all(repr(name) in str(info.value) for name in CONTROLLERS)
     with pytest.raises(ValueError, match=r"paper-high.*paper-low"):
         make_controller("lsmc", env, preset="paper-medium")
     with pytest.raises(ValueError, match=r"\['k4'\].*valid gains: \['k1', 'k2'\]"):
@@ -328,6 +329,8 @@ FINAL_BOUND = {  # [rad] on max_j |e_j(20 s)|; measured values in the module doc
     ("time-varying", "fosmc"): 3e-2,
     ("constant", "tdlnsmc"): 1e-6, ("constant", "lnsmc"): 1e-6, ("constant", "lsmc"): 1e-6,
     ("constant", "fosmc"): 5e-2,
+    # on the ideal plant without disturbance the time-delay estimate is only the one-step O(dt) term
+    ("time-varying", "tdlnsmc-tde"): 3e-4, ("constant", "tdlnsmc-tde"): 1e-6,
 }
 
 
@@ -339,7 +342,7 @@ def rollout(name, env_kwargs, **overrides):
 
 
 @pytest.mark.parametrize("scenario", ["time-varying", "constant"])
-@pytest.mark.parametrize("name", list(CONTROLLERS))
+@pytest.mark.parametrize("name", ["tdlnsmc", "lnsmc", "lsmc", "fosmc", "tdlnsmc-tde"])
 def test_stabilizes_the_ideal_plant(scenario, name):
     episode = rollout(name, {"scenario": scenario, "unknown_dynamics": None, "disturbance": None})
     assert not episode.diverged

@@ -243,7 +243,7 @@ def test_cli_parser_choices_and_defaults(capsys):
     parser = load_cli().build_parser()
     args = parser.parse_args([])
     assert (args.policy, args.scenario, args.episodes, args.seed, args.convention) == (
-        "tdlnsmc", "time-varying", 1, None, "integral")
+        "tdlnsmc", "time-varying", None, None, "integral")
     assert args.gains is None and args.duration is None and args.batch_size == 256
     with pytest.raises(SystemExit):
         parser.parse_args(["--policy", "pid"])

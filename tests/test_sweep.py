@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from baselines import CONTROLLERS
 from ffsm_gym.task import DivergenceBounds
 from ffsm_lab.sweep import results, run, spec
 
@@ -227,7 +228,8 @@ def test_cli_runs_a_sweep_and_rejects_bad_axes(tmp_path, monkeypatch, capsys):
         monkeypatch.delitem(LEARNED, name)
     evaluate = load_cli()
     assert evaluate.main(["--sweep", "quick", "--axes", "payload", "--out", str(tmp_path), "--no-plots"]) == 0
-    assert "8 points (8 evaluated, 0 reused)" in capsys.readouterr().out
+    n = 2 * len(CONTROLLERS)  # payload off and on, every controller
+    assert f"{n} points ({n} evaluated, 0 reused)" in capsys.readouterr().out
     assert "python evaluate.py --sweep quick --axes payload" in (tmp_path / "README.md").read_text()
     with pytest.raises(SystemExit):
         evaluate.main(["--sweep", "quick", "--axes", "payload,sideways"])

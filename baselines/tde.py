@@ -1,0 +1,139 @@
+r"""TD-LnSMC with time-delay estimation of the lumped uncertainty: a classical peer, not the paper's method.
+
+Time-delay control (Youcef-Toumi and Ito, 1990; Hsia and Gao, 1990) estimates what the nominal model
+misses from the previous sample. With the plant ``M qddot + C qdot + L = tau`` over the nominal
+``M``, ``C`` (``L`` lumps the unknown dynamics and the disturbance), the estimate one sample late is
+
+.. math::
+
+    \hat d_k = \tau_{k-1} - M(q_k) \frac{\dot q_k - \dot q_{k-1}}{\Delta t} - C(q_k, \dot q_k) \dot q_k,
+
+with ``tau_{k-1}`` the torque actually applied at the previous step (the command clipped at the
+saturation level, which the controller knows). It is filtered and bounded,
+
+.. math::
+
+    d_k = \operatorname{clip}\big(d_{k-1} + \alpha (\hat d_k - d_{k-1}), -b, b\big), \qquad
+    \alpha = \frac{\Delta t}{T_f + \Delta t},
+
+and added to the TD-LnSMC command: ``tau_k = tau_TD-LnSMC,k + d_k``. ``d`` is zero at the first
+sample of an episode. The estimate differentiates the measured rates, so measurement noise enters it
+amplified by ``M / dt``: the filter time ``T_f`` and the bound ``b`` are parameters whose defaults were
+chosen by measurement with noise (``docs/tde.md``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Final
+
+import numpy as np
+
+from baselines.controllers import TDLnSMC
+from baselines.gains import Gains, TDLnSMCGains
+from ffsm_gym.checks import check_nonnegative, check_positive
+from ffsm_gym.dynamics import ChainModel, bias_force, jit, mass_matrix
+from ffsm_gym.task import Observation
+
+#: [s] default first-order filter time constant ``T_f`` of the estimate (``docs/tde.md``).
+TDE_FILTER_TIME: Final = 0.02
+#: [N m] default bound ``b`` on the filtered estimate, every joint (``docs/tde.md``).
+TDE_BOUND: Final = 50.0
+
+
+@jit
+def tde_update(coupling, inertia, q, qdot, qdot_prev, command_prev, tau_max, dt, alpha, bound, valid, d):
+    """Advance the filtered estimate ``d`` [N m] ``(B, n)`` in place by one sample (module docstring).
+
+    ``command_prev`` is the previous normalized command (clipped here to the applied torque); rows
+    with ``valid`` False (no previous sample) are left as they are.
+    """
+    nb, n = q.shape
+    m = mass_matrix(coupling, inertia, q)
+    bias = bias_force(coupling, q, qdot)
+    acc = np.empty(n)
+    for i in range(nb):
+        if not valid[i]:
+            continue
+        for j in range(n):
+            acc[j] = (qdot[i, j] - qdot_prev[i, j]) / dt
+        for j in range(n):
+            applied = min(max(command_prev[i, j], -1.0), 1.0) * tau_max[j]
+            estimate = applied - bias[i, j]
+            for p in range(n):
+                estimate -= m[i, j, p] * acc[p]
+            value = d[i, j] + alpha * (estimate - d[i, j])
+            d[i, j] = min(max(value, -bound), bound)
+
+
+class TDLnSMCTDE(TDLnSMC):
+    """TD-LnSMC plus the filtered, bounded time-delay estimate ``d`` of the lumped uncertainty.
+
+    The law is the module docstring's; the TD-LnSMC part is :class:`~baselines.controllers.TDLnSMC`
+    with the same gains. Memory per batch element: the previous measured rates, the previous command
+    and ``d``, cleared on ``episode_start``. A residual on top must report the command it actually
+    sends through :meth:`applied`, or the estimate would count the residual as a disturbance.
+
+    Args:
+        nominal_model: see :class:`~baselines.controllers.SlidingModeController`.
+        dt: the sample time [s] (also the estimate's differentiation step).
+        torque_limit: the saturation level [N m] (the applied torque is the clipped command).
+        gains: TD-LnSMC gains (``None``: table 2).
+        filter_time: ``T_f`` [s], ``>= 0`` (0: no filter).
+        bound: ``b`` [N m], ``> 0``.
+
+    Raises:
+        ValueError: naming the argument for an invalid ``filter_time`` or ``bound``.
+    """
+
+    name: ClassVar[str] = "tdlnsmc-tde"
+    label: ClassVar[str] = "TD-LnSMC + TDE"
+    gains_type: ClassVar[type[Gains]] = TDLnSMCGains
+
+    def __init__(self, nominal_model: ChainModel, dt: float, torque_limit: float | np.ndarray,
+                 gains: TDLnSMCGains | None = None, filter_time: float = TDE_FILTER_TIME,
+                 bound: float = TDE_BOUND) -> None:
+        self.filter_time = check_nonnegative("filter_time", filter_time)
+        self.bound = check_positive("bound", bound)
+        super().__init__(nominal_model, dt, torque_limit, gains)
+        self.alpha = self.dt / (self.filter_time + self.dt)
+        self._memory: dict[str, np.ndarray] | None = None
+        #: The filtered estimate ``d`` [N m] of the last :meth:`predict`, ``(B, n)`` (``None`` before).
+        self.estimate: np.ndarray | None = None
+
+    @classmethod
+    def from_env(cls, env: Any, /, preset: str = "paper-high", filter_time: float = TDE_FILTER_TIME,
+                 bound: float = TDE_BOUND, **overrides: Any) -> TDLnSMCTDE:
+        """Build the controller for ``env`` from a gain preset, gain overrides and the TDE parameters."""
+        base = env.unwrapped
+        return cls(base.nominal_model, base.dt, base.torque_limit, cls.gains_type.preset(preset, **overrides),
+                   filter_time=filter_time, bound=bound)
+
+    def reset(self) -> None:
+        """Clear every element's memory (surface and estimate) and forget the batch size."""
+        super().reset()
+        self._memory = None
+
+    def _compensate(self, o: Observation, action: np.ndarray, start: np.ndarray | None) -> np.ndarray:
+        nb, n = o.q.shape
+        mem = self._memory
+        if mem is None or mem["d"].shape[0] != nb:
+            mem = self._memory = {"qdot": np.zeros((nb, n)), "command": np.zeros((nb, n)),
+                                  "valid": np.zeros(nb, bool), "d": np.zeros((nb, n))}
+        if start is not None and start.any():
+            mem["valid"][start], mem["d"][start] = False, 0.0
+        coupling, inertia = self._tiles(nb)
+        tde_update(coupling, inertia, o.q, o.qdot, mem["qdot"], mem["command"], self.torque_limit, self.dt,
+                   self.alpha, self.bound, mem["valid"], mem["d"])
+        total = (action + mem["d"] / self.torque_limit).astype(np.float32)
+        mem["qdot"][:], mem["command"][:], mem["valid"][:] = o.qdot, total, True
+        self.estimate = mem["d"].copy()
+        return total
+
+    def applied(self, action: np.ndarray) -> None:
+        """Record the normalized command actually sent at this step (this controller's plus a residual)."""
+        if self._memory is not None:
+            self._memory["command"][:] = np.asarray(action, dtype=np.float64).reshape(self._memory["d"].shape)
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}({self.gains!r}, dt={self.dt}, torque_limit={self.torque_limit}, "
+                f"filter_time={self.filter_time}, bound={self.bound})")
