@@ -26,6 +26,7 @@ from typing import Final
 
 from baselines.gains import PRESETS
 from ffsm_gym.metrics import CONVENTIONS
+from ffsm_lab.backends import BACKENDS, Backend
 from ffsm_lab.cli import (
     check_env_kwargs,
     nonnegative_int,
@@ -56,15 +57,18 @@ learned agents' period around the paper's time-varying case (table 2 gains), for
 whose model exists; writes metrics.csv, summary.csv, one figure per axis and README.md. Finished
 points are kept in DIR/points/: an interrupted sweep (Ctrl-C) resumes where it stopped when rerun
 with the same options. Only --out, --seed, --episodes (per point, default 3; quick: 1), --axes,
---threads and --no-plots apply; the default --out is reports/robustness (default) or
-runs/sweep/<name>.
+--threads, --no-plots and the backend options apply; the default --out is reports/robustness
+(default) or runs/sweep/<name>. The points run on --backend (local: a process pool of --workers, the
+default; ray: Ray tasks, --ray-address auto or ray://HOST:PORT to join a cluster; serial); the results
+are the same on every backend.
 
 gain tuning (ffsm_lab.tuning; Optuna, the 'tune' extra):
   python evaluate.py --tune tdlnsmc [--trials 200] [--episodes 32] [--storage URL] [--write-preset]
 tunes the controller's gains on the residual agents' training distribution (tuning seeds from
 500000), validates the best feasible trial on seeds from 700000, and with --write-preset writes it
 as the 'tuned' preset (baselines/tuned/) with its provenance. The study lives in --storage (default
-a SQLite file in runs/tune/); rerunning the command resumes it.
+a SQLite file in runs/tune/); rerunning the command resumes it. With --workers N (local or ray
+backend) N Optuna workers share the study's storage (on several machines: a database URL).
 
 the classical peers (ffsm_lab.peers_report; a few minutes):
   python evaluate.py --report peers [--out reports/peers]
@@ -133,7 +137,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--tune: Optuna storage URL shared by workers (default: runs/tune/<controller>.db)")
     p.add_argument("--write-preset", nargs="?", type=Path, const=True, default=None, metavar="PATH",
                    help="--tune: write the tuned preset (default path: baselines/tuned/)")
+    p.add_argument("--backend", choices=BACKENDS, default="local",
+                   help="--sweep, --tune: where the points or trials run: local (a process pool, default), "
+                        "ray (Ray tasks), serial (this process)")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="--sweep, --tune: processes or Ray tasks at once (default: the CPU count)")
+    p.add_argument("--ray-address", default=None,
+                   help="--backend ray: 'auto' or ray://HOST:PORT (default: start a local Ray instance)")
     return p
+
+
+def _backend(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Backend:
+    try:
+        return Backend(args.backend, args.workers, args.ray_address)
+    except ValueError as exc:
+        parser.error(str(exc))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -208,8 +226,9 @@ def run_sweep_command(parser: argparse.ArgumentParser, args: argparse.Namespace,
     out = args.out or default_out
     try:
         report = run_sweep(sweep, out, num_threads=args.threads, plots=not args.no_plots,
-                           command=shlex.join(["python", "evaluate.py", *argv]))
-    except FileNotFoundError as exc:
+                           command=shlex.join(["python", "evaluate.py", *argv]),
+                           backend=_backend(parser, args), progress=None)
+    except (FileNotFoundError, ImportError) as exc:
         parser.error(str(exc))
     except KeyboardInterrupt:
         print(f"\ninterrupted: finished points are kept in {Path(out) / 'points'}; rerun the same command "
@@ -229,7 +248,7 @@ def run_tune_command(parser: argparse.ArgumentParser, args: argparse.Namespace, 
                             seed=args.seed or 0,
                             progress=sys.stderr.isatty())
     try:
-        report = tune(settings)
+        report = tune(settings, _backend(parser, args))
     except ImportError as exc:
         parser.error(str(exc))
     except ValueError as exc:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -42,6 +43,7 @@ from baselines.gains import TUNED, Gains
 from ffsm_gym.files import atomic_file
 from ffsm_gym.metrics import MetricRow
 from ffsm_gym.randomization import TUNING_SEED, VALIDATION_SEED, Randomization
+from ffsm_lab.backends import Backend, run_units
 from ffsm_lab.records import per_episode
 from ffsm_lab.registry import make_policy
 from ffsm_lab.rollout import run_episodes
@@ -176,10 +178,10 @@ def storage_url(settings: TuneSettings) -> str:
     return f"sqlite:///{(settings.out / f'{settings.controller}.db').resolve()}"
 
 
-def open_study(settings: TuneSettings) -> Any:
-    """Create or load the study of ``settings`` (its storage and name)."""
+def open_study(settings: TuneSettings, sampler_seed: int | None = None) -> Any:
+    """Create or load the study of ``settings`` (its storage and name), its sampler seeded."""
     optuna = _optuna()
-    sampler = optuna.samplers.TPESampler(seed=settings.seed)
+    sampler = optuna.samplers.TPESampler(seed=settings.seed if sampler_seed is None else sampler_seed)
     return optuna.create_study(study_name=settings.study_name or f"tune-{settings.controller}",
                                storage=storage_url(settings), sampler=sampler, direction="minimize",
                                load_if_exists=True)
@@ -210,26 +212,57 @@ class TuneReport(NamedTuple):
     storage: str  #: the study's storage URL
 
 
-def tune(settings: TuneSettings) -> TuneReport:
+class TuneUnit(NamedTuple):
+    """A share of a study's trials for one worker (a backend's unit, :func:`tune_worker`)."""
+
+    settings: TuneSettings
+    trials: int  #: trials this worker runs
+    seed: int  #: its sampler's seed
+
+
+def tune_worker(unit: TuneUnit) -> int:
+    """Run ``unit.trials`` trials of the shared study (Optuna's distributed mode); return how many ran."""
+    optuna = _optuna()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = open_study(unit.settings, sampler_seed=unit.seed)
+    study.optimize(objective_function(unit.settings), n_trials=unit.trials, show_progress_bar=False)
+    return unit.trials
+
+
+def tune(settings: TuneSettings, backend: Backend | None = None) -> TuneReport:
     """Run the study to ``settings.trials`` finished trials, then validate its best feasible gains.
+
+    Args:
+        settings: the study.
+        backend: where the trials run (default: this process). With several workers (``local`` or
+            ``ray``), each runs a share of the trials against the study's storage, its sampler seeded
+            ``seed + worker``; on several machines the storage must be a shared database URL.
 
     Raises:
         ValueError: for a controller without tuning ranges, or if no trial is feasible.
-        ImportError: without Optuna.
+        ImportError: without Optuna (or Ray for the ray backend).
     """
     optuna = _optuna()
     start = time.perf_counter()
     study = open_study(settings)
+
     def finished() -> int:
         return len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
 
+    gains_type = _gains_type(settings.controller)
     if not study.trials:  # the first trial is the paper's gains: the search starts from the reference
-        paper = _gains_type(settings.controller).preset("paper-high").as_dict()
-        study.enqueue_trial({k: v for k, v in paper.items() if k in _gains_type(settings.controller).SEARCH})
+        paper = gains_type.preset("paper-high").as_dict()
+        study.enqueue_trial({k: v for k, v in paper.items() if k in gains_type.SEARCH})
     remaining = settings.trials - finished()
-    if remaining > 0:
+    workers = 1 if backend is None or backend.kind == "serial" else (backend.workers or os.cpu_count() or 1)
+    if remaining > 0 and workers == 1:
         optuna.logging.set_verbosity(optuna.logging.WARNING)
         study.optimize(objective_function(settings), n_trials=remaining, show_progress_bar=settings.progress)
+    elif remaining > 0:
+        shares = [remaining // workers + (w < remaining % workers) for w in range(workers)]
+        units = [TuneUnit(settings, k, settings.seed + w) for w, k in enumerate(shares) if k > 0]
+        for _ in run_units(tune_worker, units, backend, label="tuning workers", progress=settings.progress):
+            pass
     best = best_feasible(study)
     if best is None:
         raise ValueError(f"no feasible trial among {finished()} in study {study.study_name!r}")

@@ -31,10 +31,11 @@ import sys
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Final, TextIO
+from typing import Any, Final, NamedTuple, TextIO
 
 from ffsm_gym.files import atomic_directory, atomic_file
 from ffsm_gym.metrics import MetricRow
+from ffsm_lab.backends import Backend, run_units
 from ffsm_lab.records import read_metrics_csv, write_metrics_csv
 from ffsm_lab.registry import get_policy, make_policy, policies
 from ffsm_lab.rollout import DEFAULT_THREADS, run_episodes
@@ -74,6 +75,25 @@ def evaluate_point(point: Point, seeds: int, seed: int = 0, *, model_path: str |
                           case=point.case_name)
     return [r for r in result.rows
             if r.convention in KEPT_CONVENTIONS and r.window in KEPT_WINDOWS and r.metric in KEPT_METRICS]
+
+
+class PointUnit(NamedTuple):
+    """One point's evaluation as a unit of work for a backend (:func:`evaluate_unit`)."""
+
+    point: Point
+    seeds: int
+    seed: int
+    model_path: Path | None
+    env_overrides: Mapping[str, Any]
+    num_threads: int | None
+
+
+def evaluate_unit(unit: PointUnit) -> tuple[list[MetricRow], float]:
+    """:func:`evaluate_point` of a unit, and its wall time [s] (a module-level function: picklable)."""
+    start = time.perf_counter()
+    rows = evaluate_point(unit.point, unit.seeds, unit.seed, model_path=unit.model_path,
+                          env_overrides=unit.env_overrides, num_threads=unit.num_threads)
+    return rows, time.perf_counter() - start
 
 
 def point_digest(point: Point, sweep: Sweep, env_overrides: Mapping[str, Any], model_digest: str) -> str:
@@ -152,7 +172,8 @@ def _model_path(name: str, models: Mapping[str, str | Path]) -> Path | None:
 def run_sweep(sweep: Sweep, out: str | Path, *, policies: Sequence[str] | None = None,
               models: Mapping[str, str | Path] | None = None, env_overrides: Mapping[str, Any] | None = None,
               num_threads: int | None = DEFAULT_THREADS, log: TextIO | None = sys.stderr, plots: bool = True,
-              command: str = "") -> SweepReport:
+              command: str = "", backend: Backend | None = None,
+              progress: bool | None = False) -> SweepReport:
     """Evaluate every point of ``sweep`` not finished yet, then write the report into ``out``.
 
     Points are written to ``out/points/`` as they finish (resume: see the module docstring); one
@@ -168,11 +189,15 @@ def run_sweep(sweep: Sweep, out: str | Path, *, policies: Sequence[str] | None =
         log: where progress lines go (``None``: nowhere).
         plots: write the figures.
         command: the command line shown in the README.
+        backend: where the points run (default ``serial``; :mod:`ffsm_lab.backends`). The results are
+            the same on every backend.
+        progress: a progress bar over the points (``None``: if stderr is a terminal).
 
     Returns:
         The :class:`~ffsm_lab.sweep.results.SweepReport`.
     """
     start = time.perf_counter()
+    backend = Backend("serial") if backend is None else backend
     models = dict(models or {})
     policies, notes = select_sweep_policies(policies, models)
     paths = {p: _model_path(p, models) for p in policies}
@@ -192,23 +217,34 @@ def run_sweep(sweep: Sweep, out: str | Path, *, policies: Sequence[str] | None =
     finished: dict[str, list[MetricRow]] = {}  # digest -> rows of a finished point (this run or before)
     timings = _read_timings(points_dir)
     computed, files = 0, []
+    # First the points already finished (or equal to one that is); the rest run on the backend.
+    todo: dict[str, tuple[Point, Path]] = {}  # digest -> the first point with it and its file
+    copies: list[tuple[Point, Path, str]] = []
     for i, point in enumerate(points, 1):
         digest = point_digest(point, sweep, overrides, digests[point.policy])
         path = points_dir / f"{point.case_name}__{point.policy}__{digest}.csv"
         files.append(path)
-        head = f"[{i}/{len(points)}] {point.label}"
-        if (done := _reuse(point, path, digest, seeds, finished)) is not None:
-            _log(log, f"{head}: {done}")
-            continue
-        t0 = time.perf_counter()
-        rows = evaluate_point(point, sweep.seeds, sweep.seed, model_path=paths[point.policy],
-                              env_overrides=overrides, num_threads=num_threads)
-        write_metrics_csv(path, rows, VALUE_DIGITS)
-        timings[path.name] = round(time.perf_counter() - t0, 3)
+        if digest in todo:
+            copies.append((point, path, digest))
+        elif (done := _reuse(point, path, digest, seeds, finished)) is not None:
+            _log(log, f"[{i}/{len(points)}] {point.label}: {done}")
+        else:
+            todo[digest] = (point, path)
+    units = [PointUnit(point, sweep.seeds, sweep.seed, paths[point.policy], overrides, num_threads)
+             for point, _ in todo.values()]
+    order = list(todo)
+    for k, (rows, seconds) in run_units(evaluate_unit, units, backend, label=f"sweep {sweep.name}",
+                                        progress=progress):
+        point, path = todo[order[k]]
+        write_metrics_csv(path, rows, VALUE_DIGITS)  # at once: an interrupted sweep keeps it
+        timings[path.name] = round(seconds, 3)
         _write_timings(points_dir, timings)
-        finished[digest], computed = read_metrics_csv(path), computed + 1
+        finished[order[k]], computed = read_metrics_csv(path), computed + 1
         n_div = len({r.seed for r in rows if r.diverged})
-        _log(log, f"{head} ... {timings[path.name]:.1f} s" + (f" ({n_div} diverged)" if n_div else ""))
+        _log(log, f"[{computed}/{len(units)}] {point.label} ... {seconds:.1f} s"
+             + (f" ({n_div} diverged)" if n_div else ""))
+    for point, path, digest in copies:
+        _reuse(point, path, digest, seeds, finished)
     stale = len(set(points_dir.glob("*.csv")) - set(files))
     if stale:
         _log(log, f"note: {stale} file(s) in {points_dir} belong to other settings; left in place")
