@@ -75,6 +75,13 @@ the classical peers (ffsm_lab.peers_report; a few minutes):
 TD-LnSMC, a raised gain, the tuned gains and time-delay estimation on the nominal, constant, held-out
 randomized and noisy cases, and the estimate's filter and bound under noise.
 
+the residual agents (ffsm_lab.residual_report; the stats extra; about ten minutes for 10 runs):
+  python evaluate.py --report residual --runs runs/train [runs/train_tde ...] [--out reports/residual]
+evaluates each training run's validation-selected model beside the peers on the nominal, constant,
+held-out randomized (--episodes, default 50), noisy and out-of-distribution cases; writes the
+verdict (IQM over seeds with stratified bootstrap intervals, probabilities of improvement), the
+goals seed by seed, learning curves and metrics.csv.
+
 outputs: without --out, results go to runs/evaluate/<scenario>__<policy>__s<seed>__<time>/
 (metrics.csv, trajectories.npz, figures).
 """
@@ -125,9 +132,12 @@ def build_parser() -> argparse.ArgumentParser:
                        help="run a robustness sweep instead (see below)")
     modes.add_argument("--tune", default=None, metavar="CONTROLLER",
                        help="tune a controller's gains instead (see below)")
-    modes.add_argument("--report", choices=["peers"], default=None,
+    modes.add_argument("--report", choices=["peers", "residual"], default=None,
                        help="write a comparison report instead: peers = the classical peers against "
-                            "TD-LnSMC (reports/peers)")
+                            "TD-LnSMC (reports/peers); residual = trained agents (--runs) against the "
+                            "peers (reports/residual)")
+    p.add_argument("--runs", nargs="+", type=Path, default=None, metavar="DIR",
+                   help="--report residual: training run directories (train.py --out), or their parents")
     p.add_argument("--axes", default=None,
                    help="--sweep: comma-separated subset of the axes (default: all: "
                         + ",".join(AXES) + ")")
@@ -171,6 +181,10 @@ def main(argv: list[str] | None = None) -> int:
         out = run_peers(args.out or REPORTS / "peers", plots=not args.no_plots, duration=args.duration)
         print(f"wrote {out} in {time.perf_counter() - start:.1f} s")
         return 0
+    if args.report == "residual":
+        return run_residual_command(parser, args, argv, start)
+    if args.runs is not None:
+        parser.error("--runs applies to --report residual only")
     if args.study == "paper":
         from ffsm_lab.paper.run import run_paper_study
 
@@ -270,6 +284,24 @@ def run_tune_command(parser: argparse.ArgumentParser, args: argparse.Namespace, 
         path = PRESETS_DIR / f"{TUNED}-{gains_type.__name__}.json" if args.write_preset is True \
             else args.write_preset
         print(f"wrote {write_preset(path, settings, report, shlex.join(['python', 'evaluate.py', *argv]))}")
+    return 0
+
+
+def run_residual_command(parser: argparse.ArgumentParser, args: argparse.Namespace, argv: list[str],
+                         start: float) -> int:
+    """Run ``--report residual`` (see :mod:`ffsm_lab.residual_report`)."""
+    if not args.runs:
+        parser.error("--report residual needs --runs DIR [DIR ...] (train.py's run directories)")
+    from ffsm_lab.residual_report import run_report
+
+    episodes = None if args.episodes is None else {"randomized": args.episodes}
+    try:
+        out = run_report(args.runs, args.out or REPORTS / "residual", episodes=episodes,
+                         plots=not args.no_plots, duration=args.duration,
+                         command=shlex.join(["python", "evaluate.py", *argv]))
+    except (FileNotFoundError, ValueError, ImportError) as exc:
+        parser.error(str(exc))
+    print(f"wrote {out} in {time.perf_counter() - start:.1f} s")
     return 0
 
 

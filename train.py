@@ -1,11 +1,16 @@
 """Train the PPO residual agent on top of TD-LnSMC (``agents.training``).
 
-    python train.py                       # hyperparams/ppo.yml, seed 0, runs/<run name>/
-    python train.py --timesteps 200000 --seed 1 --n-envs 16 --out runs
+    python train.py                       # FFSMResidual-v0, agents/hyperparams/ppo.yml, seed 0
+    python train.py --env-id FFSMResidualTDE-v0 --seed 1 --timesteps 200000 --out runs
+    python train.py --algo sac            # agents/hyperparams/sac.yml
+    python train.py --seeds 0-4 --out runs/residual    # five seeds, a local process pool
+    python train.py --seeds 0-4 --backend ray --ray-address auto   # on a Ray cluster
     python train.py --resume runs/<run>/checkpoints/step_000400000
 
 Ctrl-C saves ``checkpoints/interrupted`` in the run directory; ``--resume`` continues from any
-checkpoint. Needs the ``rl`` extra (``pip install -e ".[rl]"``).
+checkpoint. With ``--seeds`` each seed trains into ``<out>/<run name>_s<seed>``; rerunning the same
+command skips the finished seeds and resumes the others from their newest checkpoint. Needs the
+``rl`` extra (``pip install -e ".[rl]"``); ``--backend ray`` the ``dist`` extra.
 """
 
 from __future__ import annotations
@@ -13,29 +18,59 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Final
+from typing import Final, NamedTuple
 
-from agents.training import DEFAULT_HYPERPARAMS, TrainSettings, train
+from agents.env import RESIDUAL_IDS
+from agents.policy import ALGORITHMS
+from agents.training import ENV_ID, TrainSettings, train
+from ffsm_lab.backends import BACKENDS, Backend
+from ffsm_lab.cli import seed_list
 
 #: Largest seed: SB3 seeds numpy's global generator, which takes ``[0, 2**32 - 1]``.
 MAX_SEED: Final = 2**32 - 1
 
 
+class TrainCommand(NamedTuple):
+    """What the command line asks for: one run's settings, or several seeds on a backend."""
+
+    settings: TrainSettings
+    seeds: list[int] | None  #: ``--seeds`` (``None``: the one ``--seed`` of ``settings``)
+    backend: Backend
+
+
 def parse_args(argv: list[str] | None = None) -> TrainSettings:
-    """Parse the command line into :class:`~agents.training.TrainSettings`."""
+    """Parse the command line into :class:`~agents.training.TrainSettings` (of ``--seed``)."""
+    return parse_command(argv).settings
+
+
+def parse_command(argv: list[str] | None = None) -> TrainCommand:
+    """Parse the command line into a :class:`TrainCommand`."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--env-id", default=ENV_ID, choices=list(RESIDUAL_IDS),
+                   help=f"the residual task (default {ENV_ID}: on TD-LnSMC; "
+                        "FFSMResidualTDE-v0: on TD-LnSMC + TDE)")
+    p.add_argument("--algo", default="ppo", choices=list(ALGORITHMS), help="learning algorithm (default ppo)")
     p.add_argument("--timesteps", type=int, help="total agent steps (default: n_timesteps of the file)")
     p.add_argument("--seed", type=int, default=0, help="seed of PPO, torch and the envs (default 0)")
+    p.add_argument("--seeds", type=seed_list, default=None,
+                   help="train several seeds: a range 0-4 or a list 0,2,7 (resumable, see above)")
+    p.add_argument("--backend", choices=BACKENDS, default="local",
+                   help="--seeds: where the seeds run: local (a process pool, default), ray, serial")
+    p.add_argument("--workers", type=int, default=None,
+                   help="--seeds: seeds trained at once (default: the CPU count)")
+    p.add_argument("--ray-address", default=None,
+                   help="--backend ray: 'auto' or ray://HOST:PORT (default: start a local Ray instance)")
     p.add_argument("--n-envs", type=int, help="parallel plants (default: n_envs of the file)")
     p.add_argument("--out", type=Path, default=Path("runs"), help="parent of the run directory")
     p.add_argument("--resume", type=Path, help="checkpoint directory to continue from")
-    p.add_argument("--hyperparams", type=Path, default=DEFAULT_HYPERPARAMS, help="rl-zoo3 style YAML file")
+    p.add_argument("--hyperparams", type=Path, default=None,
+                   help="rl-zoo3 style YAML file (default: agents/hyperparams/<algo>.yml)")
     p.add_argument("--eval-freq", type=int, default=25_000, help="agent steps between evaluations")
     p.add_argument("--checkpoint-freq", type=int, default=50_000, help="agent steps between checkpoints")
-    p.add_argument("--run-name", help="run directory name (default residual_ppo_s<seed>_<time>)")
+    p.add_argument("--run-name", help="run directory name (default <env id>_<algo>_s<seed>_<time>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     a = p.parse_args(argv)
-    for name in ("timesteps", "n_envs", "eval_freq", "checkpoint_freq"):
+    for name in ("timesteps", "n_envs", "eval_freq", "checkpoint_freq", "workers"):
         value = getattr(a, name)
         if value is not None and value < 1:
             p.error(f"--{name.replace('_', '-')} must be positive, got {value}")
@@ -49,23 +84,40 @@ def parse_args(argv: list[str] | None = None) -> TrainSettings:
     if name is not None and (name in ("", ".", "..") or "\0" in name or Path(name).name != name):
         p.error(f"--run-name must be a plain directory name (no path separator or NUL, not '.' or '..'), "
                 f"got {a.run_name!r}")
-    return TrainSettings(out=a.out, hyperparams=a.hyperparams, timesteps=a.timesteps, seed=a.seed,
-                         n_envs=a.n_envs, resume=a.resume, eval_freq=a.eval_freq,
-                         checkpoint_freq=a.checkpoint_freq, run_name=a.run_name,
-                         progress_bar=not a.no_progress)
+    if a.seeds is not None and a.resume is not None:
+        p.error("--seeds resumes by itself (rerun the same command); it does not take --resume")
+    if a.seeds is not None and max(a.seeds) > MAX_SEED:
+        p.error(f"--seeds must lie in [0, {MAX_SEED}], got {max(a.seeds)}")
+    try:
+        backend = Backend(a.backend, a.workers, a.ray_address)
+    except ValueError as exc:
+        p.error(str(exc))
+    settings = TrainSettings(out=a.out, env_id=a.env_id, algo=a.algo, hyperparams=a.hyperparams,
+                             timesteps=a.timesteps, seed=a.seed, n_envs=a.n_envs, resume=a.resume,
+                             eval_freq=a.eval_freq, checkpoint_freq=a.checkpoint_freq, run_name=a.run_name,
+                             progress_bar=not a.no_progress)
+    return TrainCommand(settings, a.seeds, backend)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run training; return the exit code."""
-    settings = parse_args(argv)
+    command = parse_command(argv)
     try:
-        run_dir = train(settings)
+        if command.seeds is None:
+            run_dirs = [train(command.settings)]
+        else:
+            from ffsm_lab.trainer import train_seeds
+
+            run_dirs = train_seeds(command.settings, command.seeds, command.backend,
+                                   progress=command.settings.progress_bar and sys.stderr.isatty())
     except KeyboardInterrupt:
+        print("interrupted: rerun the same command to resume", file=sys.stderr)
         return 130
-    except (FileNotFoundError, ValueError) as exc:
+    except (FileNotFoundError, ValueError, ImportError, RuntimeError) as exc:
         print(f"train.py: error: {exc}", file=sys.stderr)
         return 2
-    print(f"run directory: {run_dir}")
+    for run_dir in run_dirs:
+        print(f"run directory: {run_dir}")
     return 0
 
 

@@ -4,13 +4,21 @@
 envs (:mod:`agents.vec_env`) and :mod:`agents.training` need the ``rl`` extra (torch, SB3).
 """
 
+from gymnasium.envs.registration import register
+from gymnasium.envs.registration import registry as gym_registry
+
 from agents.core import REWARD_TERMS, ResidualCore, base_controller
-from agents.env import ResidualTrackEnv
+from agents.env import RESIDUAL_IDS, ResidualTrackEnv, make_residual_env, residual_setup
 from agents.interface import OBSERVATION_FIELDS, ResidualConfig, observation_size
 from agents.policy import ResidualPolicy, load_policy, shipped_model
 from agents.registry import LEARNED, LearnedPolicySpec
 
+for _id, _base in RESIDUAL_IDS.items():
+    if _id not in gym_registry:
+        register(id=_id, entry_point="agents.env:make_residual_env", kwargs={"base": _base})
+
 __all__ = [
+    "RESIDUAL_IDS",
     "LEARNED",
     "OBSERVATION_FIELDS",
     "REWARD_TERMS",
@@ -21,6 +29,8 @@ __all__ = [
     "ResidualTrackEnv",
     "base_controller",
     "load_policy",
+    "make_residual_env",
     "observation_size",
+    "residual_setup",
     "shipped_model",
 ]

@@ -3,7 +3,10 @@
 One implementation for a batch of ``B`` plants, shared by the Gymnasium wrapper
 (:class:`agents.env.ResidualTrackEnv`), the batched training env (:mod:`agents.vec_env`) and the
 1 ms evaluation policy (:class:`agents.policy.ResidualPolicy`). The observation and reward are
-specified in :mod:`agents.interface`.
+specified in :mod:`agents.interface`. Per physics step the sequence is the same everywhere:
+:meth:`ResidualCore.begin` (the new measurement: the estimate's update and the base controller's
+torque), at the start of a period :meth:`ResidualCore.observe` and :meth:`ResidualCore.decide`,
+then :meth:`ResidualCore.command` (what the plant gets).
 """
 
 from __future__ import annotations
@@ -17,15 +20,19 @@ import numpy as np
 from agents.interface import ResidualConfig
 from baselines.controllers import SlidingModeController
 from baselines.registry import make_controller
+from baselines.tde import tde_update
 from ffsm_gym.checks import as_vector
-from ffsm_gym.dynamics import jit
+from ffsm_gym.dynamics import jit, mass_matrix
 from ffsm_gym.task import split_observation
 
 #: Reward term names in ``info`` and :attr:`PeriodResult.terms`.
-REWARD_TERMS: Final = ("reward_tracking_sq", "reward_tracking_abs", "reward_residual")
+REWARD_TERMS: Final = ("reward_tracking_sq", "reward_tracking_abs", "reward_residual", "reward_change",
+                       "reward_variation")
 
 #: ``step(total_action)`` of the plants: returns ``(obs, terminated, truncated, info)`` batch arrays,
-#: ``info["q"]`` the true angles ``(B, n)``.
+#: ``info["q"]`` the true angles ``(B, n)``, ``info["tau"]`` the applied torques [N m] and, for a
+#: relative reward, ``info["q_base"]``, ``info["tau_base"]`` those of the shadow plants under the base
+#: controller alone.
 PhysicsStep = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]]
 
 
@@ -36,11 +43,37 @@ def base_controller(config: ResidualConfig, env: Any) -> SlidingModeController[A
 
 @dataclass
 class _Memory:
-    """Per-batch-element state of the residual loop."""
+    """Per-batch-element state of the residual loop (every array ``(B, n)`` but the flags)."""
 
-    base: np.ndarray  #: the base controller's action about to be applied, normalized ``(B, n)``
-    residual: np.ndarray  #: the agent's action held over the current period ``(B, n)``
-    previous_error: np.ndarray  #: ``e`` at the previous agent step ``(B, n)``
+    base: np.ndarray  #: the base controller's action about to be applied, normalized
+    residual: np.ndarray  #: the agent's action held over the current period ``(B, action size)``
+    previous_action: np.ndarray  #: the agent's action of the period before ``(B, action size)``
+    previous_error: np.ndarray  #: ``e`` at the previous agent step
+    qdot: np.ndarray  #: the last measured rates (for the estimate's difference)
+    command: np.ndarray  #: the last normalized command sent to the plant
+    valid: np.ndarray  #: bool ``(B,)``: ``qdot`` and ``command`` belong to this episode
+    estimate: np.ndarray  #: scratch: one sample's raw estimate [N m]
+    total: np.ndarray  #: the raw estimates of this period, summed [N m]
+    count: np.ndarray  #: ``(B,)``: how many
+    previous_mean: np.ndarray  #: the mean estimate of the period before [N m]
+
+    q: np.ndarray  #: the last measured angles
+    surface: np.ndarray  #: the base controller's sliding variable of this step
+    tau: np.ndarray  #: the torque applied at the last physics step [N m]
+    tau_base: np.ndarray  #: the shadow's torque applied at the last physics step [N m]
+    has_tau: np.ndarray  #: bool ``(B,)``: ``tau`` and ``tau_base`` belong to this episode
+
+    @classmethod
+    def zeros(cls, b: int, n: int, actions: int) -> _Memory:
+        def z() -> np.ndarray:
+            return np.zeros((b, n))
+
+        return cls(z(), np.zeros((b, actions)), np.zeros((b, actions)), z(), z(), z(), np.zeros(b, bool), z(),
+                   z(), np.zeros(b), z(), z(), z(), z(), z(), np.zeros(b, bool))
+
+    def mean(self) -> np.ndarray:
+        """The mean raw estimate of the current period [N m] (zero before its first sample)."""
+        return self.total / np.maximum(self.count, 1.0)[:, None]
 
 
 @dataclass
@@ -71,29 +104,48 @@ class ResidualCore:
         self.controller = controller
         self.config = config
         self.n = controller.n_dof
+        self.dt = controller.dt
         self.torque_limit = np.asarray(torque_limit, dtype=np.float64)
         #: normalized torque per unit of agent action, ``residual_limit / torque_limit`` ``(n,)``
         self.residual_scale = config.residual_limit / self.torque_limit
+        #: length of the agent action
+        self.actions = config.action_size(self.n)
         self._inv_sq = 1.0 / np.array(as_vector("sq_scale", config.sq_scale, self.n)) ** 2
         self._inv_abs = 1.0 / np.array(as_vector("abs_scale", config.abs_scale, self.n))
+        self._model_tiles: tuple[np.ndarray, np.ndarray] | None = None
         self.memory: _Memory | None = None
 
-    def begin(self, obs: np.ndarray, start: np.ndarray) -> None:
-        """Compute the base controller's torque for the physics step starting at ``obs`` ``(B, 16)``.
+    def begin(self, obs: np.ndarray, start: np.ndarray, active: np.ndarray | None = None) -> None:
+        """Take the physics step's measurement ``obs`` ``(B, 16)``: update the estimate, get the base torque.
 
-        ``start`` (bool ``(B,)``) flags elements whose episode starts at ``obs``: their controller
-        memory, previous action and previous error are cleared.
+        Args:
+            obs: the measurement at the start of the physics step.
+            start: bool ``(B,)``: elements whose episode starts at ``obs`` (their memory is cleared).
+            active: bool ``(B,)``: elements for which ``obs`` is a new measurement (``None``: all);
+                the others (ended mid-period) keep their estimate.
         """
         b = obs.shape[0]
         if self.memory is None or self.memory.base.shape[0] != b:
             self.controller.reset()
-            zeros = np.zeros((b, self.n))
-            self.memory = _Memory(zeros.copy(), zeros.copy(), zeros.copy())
+            self.memory = _Memory.zeros(b, self.n, self.actions)
+            self._model_tiles = None
             start = np.ones(b, dtype=bool)
-        o = split_observation(obs, self.n)
-        self.memory.residual[start] = 0.0
-        self.memory.previous_error[start] = (o.q - o.qr)[start]
-        self.memory.base = self.controller.predict(obs, episode_start=start)[0]
+        mem, o = self.memory, split_observation(obs, self.n)
+        update = mem.valid & ~start if active is None else mem.valid & ~start & active
+        if update.any():
+            coupling, inertia = self._tiles(b)
+            mem.estimate[update] = 0.0  # a filter step with alpha = 1 from 0 is the raw estimate exactly
+            tde_update(coupling, inertia, o.q, o.qdot, mem.qdot, mem.command, self.torque_limit, self.dt, 1.0,
+                       np.inf, update, mem.estimate)  # alpha = 1, no bound: the raw estimate
+            mem.total[update] += mem.estimate[update]
+            mem.count[update] += 1.0
+        for name in ("residual", "previous_action", "total", "previous_mean", "estimate"):
+            getattr(mem, name)[start] = 0.0
+        mem.count[start], mem.valid[start], mem.has_tau[start] = 0.0, False, False
+        mem.previous_error[start] = (o.q - o.qr)[start]
+        mem.qdot[:], mem.q[:] = o.qdot, o.q
+        mem.base = self.controller.predict(obs, episode_start=start)[0]
+        mem.surface[:] = self.controller.last_surface
 
     def observe(self, obs: np.ndarray) -> np.ndarray:
         """Agent observations ``(B, D)`` at the physical observations ``obs`` (after :meth:`begin`)."""
@@ -102,27 +154,45 @@ class ResidualCore:
         e = o.q - o.qr
         surface = self.controller.last_surface
         parts = [e / cfg.error_scale, (o.qdot - o.qr_dot) / cfg.rate_scale, surface / cfg.surface_scale,
-                 mem.base, mem.residual, mem.previous_error / cfg.error_scale, o.qr_ddot,
+                 mem.base, mem.residual, mem.previous_error / cfg.error_scale,
+                 mem.mean() / cfg.estimate_scale, mem.previous_mean / cfg.estimate_scale, o.qr_ddot,
                  np.cos(o.q[:, 1:]), np.sin(o.q[:, 1:])]
         return np.concatenate(parts, axis=1).astype(np.float32)
 
     def decide(self, obs: np.ndarray, action: np.ndarray, mask: np.ndarray | None = None) -> None:
         """Hold the agent's new ``action`` ``(B, n)`` (clipped to ``[-1, 1]``) from ``obs`` on.
 
-        Only the elements flagged in ``mask`` (bool ``(B,)``; ``None``: all) take the new action.
+        Only the elements flagged in ``mask`` (bool ``(B,)``; ``None``: all) take the new action and
+        start a new period of the estimate's average.
         """
         mem = self.memory
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1, self.n), -1.0, 1.0)
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1, self.actions), -1.0, 1.0)
         o = split_observation(obs, self.n)
-        if mask is None:
-            mem.residual, mem.previous_error = a, o.q - o.qr
-        else:
-            mem.residual[mask] = a[mask]
-            mem.previous_error[mask] = (o.q - o.qr)[mask]
+        mask = np.ones(a.shape[0], dtype=bool) if mask is None else mask
+        mem.previous_action[mask] = mem.residual[mask]
+        mem.residual[mask] = a[mask]
+        mem.previous_error[mask] = (o.q - o.qr)[mask]
+        mem.previous_mean[mask] = mem.mean()[mask]
+        mem.total[mask], mem.count[mask] = 0.0, 0.0
 
     def command(self) -> np.ndarray:
-        """The normalized torque of the current physics step: base plus held residual, float64 ``(B, n)``."""
-        return self.memory.base + self.memory.residual * self.residual_scale
+        """The normalized torque of this physics step: base plus held residual, float64 ``(B, n)``.
+
+        The base controller and the estimate are told that this is the command sent.
+        """
+        mem = self.memory
+        n = self.n
+        total = mem.base + mem.residual[:, :n] * self.residual_scale
+        if self.actions > n:  # extra reaching gain on S, through the nominal mass matrix
+            c = mem.residual[:, n:]
+            g = np.where(c >= 0.0, self.config.gain_limit * c, c)
+            coupling, inertia = self._tiles(mem.q.shape[0])
+            accel = -g * self.controller.k_reach * mem.surface
+            total = total + np.einsum("bjk,bk->bj", mass_matrix(coupling, inertia, mem.q),
+                                      accel) / self.torque_limit
+        mem.command[:], mem.valid[:] = total, True
+        self.controller.applied(total)
+        return total
 
     def period(self, step: PhysicsStep, obs: np.ndarray, action: np.ndarray) -> PeriodResult:
         """Run one agent period: ``period`` physics steps of the base controller plus the held residual.
@@ -136,22 +206,31 @@ class ResidualCore:
             A :class:`PeriodResult`. Elements that end mid-period stop accumulating; their
             ``obs`` is the last one of their episode. The caller resets them and calls :meth:`begin`.
         """
-        cfg, n = self.config, self.n
+        cfg = self.config
         self.decide(obs, action)
-        a = self.memory.residual
+        mem = self.memory
+        a = mem.residual.copy()
+        change = np.abs(a - mem.previous_action).sum(axis=1)
         b = a.shape[0]
         sq, ab = np.zeros(b), np.zeros(b)
+        sq_base, ab_base = np.zeros(b), np.zeros(b)
+        variation = np.zeros(b)  # the torque's total variation minus the shadow's [N m]
         finished = np.zeros(b, dtype=bool)
         terminated = np.zeros(b, dtype=bool)
         truncated = np.zeros(b, dtype=bool)
         last_obs = obs.copy()
+        no_start = np.zeros(b, dtype=bool)
         for k in range(cfg.period):
             if k > 0:
-                self.memory.base = self.controller.predict(last_obs)[0]
+                self.begin(last_obs, no_start, ~finished)
             new_obs, term, trunc, info = step(self.command())
             # the true error against the reference, accumulated while each episode lasts
-            qr = split_observation(new_obs, n).qr
+            qr = split_observation(new_obs, self.n).qr
+            if cfg.relative:
+                _accumulate(info["q_base"], qr, new_obs, finished, self._inv_sq, self._inv_abs, sq_base,
+                            ab_base, None)
             _accumulate(info["q"], qr, new_obs, finished, self._inv_sq, self._inv_abs, sq, ab, last_obs)
+            self._vary(info, finished, variation)
             ended = (term | trunc) & ~finished
             if ended.any():
                 terminated |= term & ended
@@ -159,17 +238,49 @@ class ResidualCore:
                 finished |= ended
                 if finished.all():
                     break
-        base_tau = np.asarray(self.memory.base, dtype=np.float64) * self.torque_limit
-        terms = {REWARD_TERMS[0]: -cfg.w_sq * sq / cfg.period, REWARD_TERMS[1]: -cfg.w_abs * ab / cfg.period,
-                 REWARD_TERMS[2]: -cfg.w_residual * (a * a).sum(axis=1)}
-        reward = terms[REWARD_TERMS[0]] + terms[REWARD_TERMS[1]] + terms[REWARD_TERMS[2]]
+        base_tau = np.asarray(mem.base, dtype=np.float64) * self.torque_limit
+        terms = {REWARD_TERMS[0]: cfg.w_sq * (sq_base - sq) / cfg.period,
+                 REWARD_TERMS[1]: cfg.w_abs * (ab_base - ab) / cfg.period,
+                 REWARD_TERMS[2]: -cfg.w_residual * (a * a).sum(axis=1),
+                 REWARD_TERMS[3]: -cfg.w_change * change,
+                 REWARD_TERMS[4]: -cfg.w_variation * variation / cfg.period}
+        reward = sum(terms.values())
         return PeriodResult(last_obs, reward, terminated, truncated, terms, base_tau,
-                            a * self.residual_scale * self.torque_limit)
+                            a[:, :self.n] * self.residual_scale * self.torque_limit)
+
+    def _vary(self, info: dict[str, Any], finished: np.ndarray, variation: np.ndarray) -> None:
+        """Add this step's torque change to ``variation`` and remember the torques.
+
+        The change is ``sum_j |tau_k - tau_{k-1}|`` [N m] (minus the shadow's), added to ``variation``
+        for the unfinished elements.
+        """
+        mem = self.memory
+        tau = info["tau"]
+        count = mem.has_tau & ~finished
+        change = np.abs(tau - mem.tau).sum(axis=1)
+        if self.config.relative:
+            change = change - np.abs(info["tau_base"] - mem.tau_base).sum(axis=1)
+            mem.tau_base[:] = info["tau_base"]
+        variation[count] += change[count]
+        mem.tau[:] = tau
+        mem.has_tau[:] = True
+
+    def _tiles(self, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """The nominal model's ``A`` and ``I_k`` broadcast to a batch of ``b``."""
+        if self._model_tiles is None or self._model_tiles[0].shape[0] != b:
+            m = self.controller.nominal_model
+            self._model_tiles = (np.ascontiguousarray(np.broadcast_to(m.coupling, (b, *m.coupling.shape))),
+                                 np.ascontiguousarray(np.broadcast_to(m.inertia, (b, *m.inertia.shape))))
+        return self._model_tiles
 
 
 @jit
 def _accumulate(q, qr, obs, finished, inv_sq, inv_abs, sq, ab, last_obs):
-    """For unfinished rows: add the weighted ``e^2`` and ``|e|`` (``e = q - qr``) and copy ``obs``."""
+    """Accumulate the weighted errors of the unfinished rows and copy their observations.
+
+    For unfinished rows: add the weighted ``e^2`` and ``|e|`` (``e = q - qr``), copy ``obs`` into
+    ``last_obs`` (unless ``last_obs`` is ``None``).
+    """
     n = q.shape[1]
     for i in range(q.shape[0]):
         if finished[i]:
@@ -178,5 +289,6 @@ def _accumulate(q, qr, obs, finished, inv_sq, inv_abs, sq, ab, last_obs):
             e = q[i, j] - qr[i, j]
             sq[i] += e * e * inv_sq[j]
             ab[i] += abs(e) * inv_abs[j]
-        for j in range(obs.shape[1]):
-            last_obs[i, j] = obs[i, j]
+        if last_obs is not None:
+            for j in range(obs.shape[1]):
+                last_obs[i, j] = obs[i, j]

@@ -1,8 +1,16 @@
-"""``FFSMTrack-v0`` seen by a residual agent, as a Gymnasium wrapper (one agent step per period)."""
+"""``FFSMTrack-v0`` seen by a residual agent, as a Gymnasium wrapper (one agent step per period).
+
+Importing :mod:`agents` registers ``FFSMResidual-v0`` (the residual on TD-LnSMC) and
+``FFSMResidualTDE-v0`` (on TD-LnSMC + TDE), so that Gymnasium clients such as rl-zoo3
+(``--gym-packages agents``) train them; :func:`make_residual_env` is their entry point.
+"""
 
 from __future__ import annotations
 
-from typing import Any
+import copy
+import dataclasses
+from collections.abc import Sequence
+from typing import Any, Final
 
 import gymnasium as gym
 import numpy as np
@@ -10,7 +18,12 @@ from gymnasium import spaces
 
 from agents.core import ResidualCore, base_controller
 from agents.interface import ResidualConfig, observation_size
+from baselines import CONTROLLERS
 from ffsm_gym.env import FFSMTrackEnv
+from ffsm_gym.randomization import Randomization
+
+#: The registered residual-agent ids and the controller under each residual.
+RESIDUAL_IDS: Final = {"FFSMResidual-v0": "tdlnsmc", "FFSMResidualTDE-v0": "tdlnsmc-tde"}
 
 
 class ResidualTrackEnv(gym.Wrapper):
@@ -38,13 +51,30 @@ class ResidualTrackEnv(gym.Wrapper):
         self.config = ResidualConfig() if config is None else config
         self.core = ResidualCore(base_controller(self.config, env), self.config, base.torque_limit)
         n = base.chain.n_dof
-        self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (observation_size(n),), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.config.action_size(n),), np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (observation_size(n, self.config),), np.float32)
         self._obs = np.zeros((1, base.observation_space.shape[0]), np.float32)
+        # The shadow plant of a relative reward: the same env, the same episode seeds, the base alone.
+        self.shadow_env = copy.deepcopy(base) if self.config.relative else None
+        self.shadow = base_controller(self.config, env) if self.config.relative else None
+        self._shadow_obs = np.zeros_like(self._obs)
+        self._seeds = np.random.default_rng()
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        """Reset the plant and the base controller; return the first agent observation."""
+        """Reset the plant (and its shadow) and the base controller; return the first agent observation.
+
+        With a relative reward, an episode reset without a seed is seeded from a generator of the
+        last given seed, so that the plant and its shadow draw the same episode.
+        """
+        if self.shadow_env is not None:
+            if seed is not None:  # this episode gets the seed, later ones draws of a generator of it
+                self._seeds = np.random.default_rng(seed)
+            else:
+                seed = int(self._seeds.integers(2**31))
+            shadow_obs, _ = self.shadow_env.reset(seed=seed, options=options)
+            self._shadow_obs = shadow_obs[None]
+            self._shadow_start = True
         obs, info = self.env.reset(seed=seed, options=options)
         self._obs = obs[None]
         self.core.begin(self._obs, np.ones(1, dtype=bool))
@@ -57,7 +87,16 @@ class ResidualTrackEnv(gym.Wrapper):
         def physics(total: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
             obs, _, term, trunc, info = self.env.step(total[0])
             last_info.update(info)
-            return obs[None], np.array([term]), np.array([trunc]), {"q": info["q"][None]}
+            out = {"q": info["q"][None], "tau": info["tau"][None]}
+            if self.shadow_env is not None:
+                action, _ = self.shadow.predict(self._shadow_obs,
+                                                episode_start=np.array([self._shadow_start]))
+                self._shadow_start = False
+                shadow_obs, _, s_term, s_trunc, s_info = self.shadow_env.step(action[0])
+                self._shadow_obs = shadow_obs[None]
+                out["q_base"], out["tau_base"] = s_info["q"][None], s_info["tau"][None]
+                trunc = trunc or ((s_term or s_trunc) and not term)  # the pair ends together
+            return obs[None], np.array([term]), np.array([trunc]), out
 
         a = np.asarray(action, dtype=np.float64)
         if a.shape != self.action_space.shape or not np.isfinite(a).all():
@@ -71,3 +110,76 @@ class ResidualTrackEnv(gym.Wrapper):
         info = {**last_info, "tau_base": r.base_torque[0], "tau_residual": r.residual_torque[0],
                 **{k: float(v[0]) for k, v in r.terms.items()}}
         return agent_obs, float(r.reward[0]), terminated, truncated, info
+
+
+class ScenarioChoice(gym.Env):
+    """Several residual envs, one per reference scenario; each reset picks one uniformly (seeded).
+
+    Args:
+        envs: the envs (same spaces), e.g. one :class:`ResidualTrackEnv` per scenario.
+    """
+
+    def __init__(self, envs: Sequence[gym.Env]) -> None:
+        if not envs:
+            raise ValueError("ScenarioChoice needs at least one env")
+        self.envs = list(envs)
+        self.observation_space = self.envs[0].observation_space
+        self.action_space = self.envs[0].action_space
+        self.current = self.envs[0]
+
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Pick a scenario with this env's RNG, then reset that env with a seed drawn from it."""
+        super().reset(seed=seed)
+        self.current = self.envs[int(self.np_random.integers(len(self.envs)))]
+        return self.current.reset(seed=int(self.np_random.integers(2**31)), options=options)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Step the current scenario's env."""
+        return self.current.step(action)
+
+
+def residual_setup(base: str = "tdlnsmc", randomize: bool = True,
+                   scenarios: Sequence[str] = ("time-varying",), noise_std: float = 0.0,
+                   **interface: Any) -> tuple[ResidualConfig, dict[str, Any], tuple[str, ...]]:
+    """The residual agent's task from the keywords of a registered id (and of ``env_kwargs`` in the YAML).
+
+    Args:
+        base: the controller under the residual (``"tdlnsmc"``, ``"tdlnsmc-tde"``, ...).
+        randomize: draw the disturbance and the model mismatch per episode (``Randomization()``).
+        scenarios: the reference scenarios trained on (each sub-env, or each episode, runs one).
+        noise_std: measurement noise std [rad, rad/s].
+        **interface: further fields of :class:`ResidualConfig`.
+
+    Returns:
+        ``(config, env_kwargs, scenarios)``: the interface, the ``FFSMTrack-v0`` keywords, the scenarios.
+
+    Raises:
+        ValueError: naming a bad keyword or value.
+    """
+    if isinstance(scenarios, str):
+        scenarios = (scenarios,)
+    known = {f.name for f in dataclasses.fields(ResidualConfig)}
+    unknown = sorted(set(interface) - known)
+    if unknown:
+        raise ValueError(f"unknown residual env keyword(s) {unknown}; valid: base, randomize, scenarios, "
+                         f"noise_std, {', '.join(sorted(known - {'base'}))}")
+    if base not in CONTROLLERS:
+        raise ValueError(f"unknown base controller {base!r}; valid: {list(CONTROLLERS)}")
+    config = ResidualConfig(base=base, **interface)
+    env_kwargs: dict[str, Any] = {"noise_std": noise_std}
+    if randomize:
+        env_kwargs["randomization"] = Randomization()
+    return config, env_kwargs, tuple(scenarios)
+
+
+def make_residual_env(base: str = "tdlnsmc", randomize: bool = True,
+                      scenarios: Sequence[str] = ("time-varying",), noise_std: float = 0.0,
+                      **interface: Any) -> gym.Env:
+    """The entry point of the registered residual ids (``FFSMResidual-v0``, ``FFSMResidualTDE-v0``).
+
+    Keywords: :func:`residual_setup`. With several scenarios each episode runs one, drawn uniformly.
+    """
+    config, env_kwargs, names = residual_setup(base, randomize, scenarios, noise_std, **interface)
+    envs = [ResidualTrackEnv(FFSMTrackEnv(scenario=name, **env_kwargs), config) for name in names]
+    return envs[0] if len(envs) == 1 else ScenarioChoice(envs)

@@ -1,38 +1,65 @@
 r"""The residual agent's interface to the plant: its settings, its observation and its reward weights.
 
 A sliding-mode controller (``base``, TD-LnSMC by default) runs at every 1 ms physics step; the agent
-acts every ``period`` steps. Its action ``a`` in ``[-1, 1]^n`` becomes the residual torque
-``residual_limit * a`` [N m], held over the period and added to the controller's torque; the plant
-saturates the sum once (the controllers do not clip).
+acts every ``period`` steps. Its action ``a = [b, c]`` (each in ``[-1, 1]^n``) sets, for the period,
 
-Agent observation (float32, :func:`observation_size` = ``7 n + 2 (n - 1)``, 25 for the 2-link chain),
+- a held residual torque ``residual_limit * b`` [N m], and
+- with ``gain_limit > 0``, extra gain on the base controller's sliding variable: at every physics step
+  the residual adds ``-M(q) (g * k_reach * S)`` (the nominal mass matrix at the measured ``q``, the
+  base's reaching gain ``k_reach`` and its sliding variable ``S`` of that step), with
+  ``g_j = gain_limit * c_j`` for ``c_j >= 0`` and ``g_j = c_j`` below (so the total reaching gain
+  ``k_reach (1 + g_j)`` stays non-negative). It is what "raise a gain" does, chosen by the agent
+  every period and applied at the 1 ms rate.
+
+Both are added to the controller's torque; the plant saturates the sum once (the controllers do not
+clip). Without ``gain_limit`` the action is ``b`` alone.
+
+Agent observation (float32, :func:`observation_size`: ``9 n + 2 (n - 1)`` = 31 for the 2-link chain,
+``n`` more with a gain action),
 in the order of :data:`OBSERVATION_FIELDS`:
 
-=========================  =====================================================  ====================
+=========================  =====================================================  ======================
 field                      meaning                                                scale
-=========================  =====================================================  ====================
+=========================  =====================================================  ======================
 ``e``                      measured tracking error ``q - qr``                     ``error_scale`` rad
 ``edot``                   measured rate error ``qdot - qr_dot``                  ``rate_scale`` rad/s
 ``S``                      the base controller's sliding variable                 ``surface_scale``
 ``tau_base``               the base controller's torque about to be applied       torque limit
-``a_prev``                 the agent's previous action                            1
+``a_prev``                 the agent's previous action (``n`` or ``2 n`` wide)    1
 ``e_prev``                 ``e`` at the previous agent step (a trend)             ``error_scale`` rad
+``d``                      time-delay estimate of the lumped uncertainty,         ``estimate_scale`` N m
+                           averaged over the last agent period
+``d_prev``                 the same over the period before (its trend: a cue      ``estimate_scale`` N m
+                           of the disturbance's phase)
 ``qr_ddot``                reference acceleration                                 1 rad/s^2
 ``cos q_j, sin q_j``       joint angles ``j >= 1`` (the mass matrix depends on    1
                            them)
-=========================  =====================================================  ====================
+=========================  =====================================================  ======================
 
-Reward of one agent step (``K = period`` physics steps; each term <= 0):
+``d`` is what time-delay control uses (:mod:`baselines.tde`), from the measured rates and the
+command actually sent: at each physics step ``k``,
+``tau_{k-1} - M(q_k) (qdot_k - qdot_{k-1}) / dt - C(q_k, qdot_k) qdot_k`` over the nominal model,
+unfiltered, averaged over the steps of the period. The agent may use it or not.
+
+Reward of one agent step (``K = period`` physics steps), relative to the base controller: a *shadow*
+plant, the same episode (plant, disturbance, noise) under the base controller alone, runs beside the
+agent's (``relative = True``, the default), and
 
 .. math::
 
-    r = -\frac{1}{K} \sum_{k=1}^{K} \sum_j \Big( w_{sq} \frac{e_{k,j}^2}{s_{sq,j}^2}
-                                          + w_{abs} \frac{|e_{k,j}|}{s_{abs,j}} \Big) - w_{res} |a|^2,
+    r = \frac{1}{K} \sum_{k=1}^{K} \sum_j \Big( w_{sq} \frac{(e^b_{k,j})^2 - e_{k,j}^2}{s_{sq,j}^2}
+        + w_{abs} \frac{|e^b_{k,j}| - |e_{k,j}|}{s_{abs,j}} \Big)
+        - w_{res} |a|^2 - w_{chg} \sum_j |a_j - a_{prev,j}|
+        - \frac{w_{var}}{K} \sum_{k=1}^{K} \sum_j \big(|\tau_{k,j} - \tau_{k-1,j}|
+                                                  - |\tau^b_{k,j} - \tau^b_{k-1,j}|\big),
 
-with ``e`` the true (noise-free) error after each physics step and per-joint scales ``s_sq`` and
-``s_abs``. Summed over an episode, the first term is ``w_sq`` times a weighted sum of the joints' ISE
-divided by ``K dt`` and the second the IAE likewise: the reward is the tracking metrics' integrand
-plus a small residual-effort term. How the scales were chosen: ``docs/residual_agent.md``.
+with ``e`` the agent's and ``e^b`` the shadow's true (noise-free) error after each physics step and
+per-joint scales ``s_sq``, ``s_abs``. Summed over an episode, the first two terms are weighted sums of
+the joints' ISE and IAE *differences* to the base controller (divided by ``K dt``): positive where the
+agent tracks better, and free of the initial transient both share; the others penalize the residual's
+size, its change, and the applied torque's total variation beyond the shadow's (the chattering the
+comparison limits). With ``relative = False`` the shadow is absent and ``e^b = 0``, ``tau^b`` constant.
+How the settings were chosen: ``docs/residual_agent.md``.
 """
 
 from __future__ import annotations
@@ -46,7 +73,8 @@ from baselines.gains import DEFAULT_PRESET
 from ffsm_gym.checks import check_nonnegative, check_positive
 
 #: The agent observation's fields, in order (widths: ``n`` each, the last two ``n - 1``).
-OBSERVATION_FIELDS: Final = ("e", "edot", "S", "tau_base", "a_prev", "e_prev", "qr_ddot", "cos_q", "sin_q")
+OBSERVATION_FIELDS: Final = ("e", "edot", "S", "tau_base", "a_prev", "e_prev", "d", "d_prev", "qr_ddot",
+                             "cos_q", "sin_q")
 
 
 @dataclass(frozen=True)
@@ -55,25 +83,33 @@ class ResidualConfig:
 
     period: int = 10  #: [physics steps] the agent acts every ``period * dt`` (10 ms at 1 ms)
     residual_limit: float = 50.0  #: [N m] residual torque at action +/-1, every joint
+    #: [-] the most extra reaching gain on ``S``, as a multiple of the base's (0: no gain action)
+    gain_limit: float = 0.0
     base: str = "tdlnsmc"  #: the controller underneath (a name of :data:`baselines.CONTROLLERS`)
     gains_preset: str = DEFAULT_PRESET  #: its gain preset ("paper-high", "paper-low", ...)
     error_scale: float = 0.02  #: [rad] scale of angle errors in the observation
     rate_scale: float = 0.2  #: [rad/s] scale of rate errors in the observation
     surface_scale: float = 0.2  #: [rad/s] scale of the sliding variable in the observation
+    estimate_scale: float = 20.0  #: [N m] scale of the lumped-uncertainty estimate in the observation
     #: [rad] per-joint error scales of the squared-error reward term (a float: every joint)
-    sq_scale: float | tuple[float, ...] = (0.014, 0.1, 0.1)
+    sq_scale: float | tuple[float, ...] = (0.005, 0.1, 0.1)
     #: [rad] per-joint error scales of the absolute-error reward term (a float: every joint)
     abs_scale: float | tuple[float, ...] = (0.001, 0.01, 0.01)
     w_sq: float = 1.0  #: [-] weight of the squared-error term
     w_abs: float = 1.0  #: [-] weight of the absolute-error term
     w_residual: float = 0.01  #: [-] weight of the residual effort ``|a|^2``
+    w_change: float = 0.1  #: [-] weight of the residual's change ``sum_j |a_j - a_prev_j|``
+    #: [1/(N m)] weight of the torque's total variation (minus the shadow's), ``sum_j |tau_k - tau_{k-1}|``
+    w_variation: float = 0.5
+    #: reward relative to the base controller on a shadow plant (see the module docstring)
+    relative: bool = True
 
     def __post_init__(self) -> None:
         if isinstance(self.period, bool) or not isinstance(self.period, int | np.integer) or self.period < 1:
             raise ValueError(f"period must be a positive whole number of physics steps, got {self.period!r}")
         if not isinstance(self.base, str) or not self.base:
             raise ValueError(f"base must be a controller name, got {self.base!r}")
-        for name in ("residual_limit", "error_scale", "rate_scale", "surface_scale"):
+        for name in ("residual_limit", "error_scale", "rate_scale", "surface_scale", "estimate_scale"):
             object.__setattr__(self, name, check_positive(name, getattr(self, name)))
         for name in ("sq_scale", "abs_scale"):
             value = getattr(self, name)
@@ -82,8 +118,15 @@ class ResidualConfig:
             else:
                 value = check_positive(name, value)
             object.__setattr__(self, name, value)
-        for name in ("w_sq", "w_abs", "w_residual"):
+        for name in ("w_sq", "w_abs", "w_residual", "w_change", "w_variation"):
             object.__setattr__(self, name, check_nonnegative(name, getattr(self, name)))
+        if not isinstance(self.relative, bool):
+            raise ValueError(f"relative must be a bool, got {self.relative!r}")
+        object.__setattr__(self, "gain_limit", check_nonnegative("gain_limit", self.gain_limit))
+
+    def action_size(self, n: int) -> int:
+        """Length of the agent action for ``n`` coordinates: ``n``, or ``2 n`` with a gain action."""
+        return 2 * n if self.gain_limit > 0 else n
 
     @classmethod
     def from_seconds(cls, agent_dt: float, dt: float, **kwargs: Any) -> ResidualConfig:
@@ -99,6 +142,7 @@ class ResidualConfig:
         return cls(period=period, **kwargs)
 
 
-def observation_size(n: int) -> int:
-    """Length of the agent observation for ``n`` coordinates."""
-    return 7 * n + 2 * (n - 1)
+def observation_size(n: int, config: ResidualConfig | None = None) -> int:
+    """Length of the agent observation for ``n`` coordinates (``a_prev`` is an action wide)."""
+    action = n if config is None else config.action_size(n)
+    return 8 * n + action + 2 * (n - 1)

@@ -44,5 +44,7 @@ class LearnedPolicySpec:
 #: The learned policies by name, in table order.
 LEARNED: Final[dict[str, LearnedPolicySpec]] = {s.name: s for s in (
     LearnedPolicySpec("residual-ppo", "residual PPO", "residual_ppo",
-                      "PPO residual on TD-LnSMC (paper-high gains)"),
+                      "PPO residual on TD-LnSMC (table 2 gains)"),
+    LearnedPolicySpec("residual-ppo-tde", "residual PPO on TDE", "residual_ppo_tde",
+                      "PPO residual on TD-LnSMC + time-delay estimation (table 2 gains)"),
 )}

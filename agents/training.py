@@ -1,9 +1,15 @@
-"""PPO training of the residual agent: settings, environments, callbacks, interruption and resume.
+"""Training of the residual agents: settings, environments, callbacks, interruption and resume.
 
 ``train.py`` is the command line; everything it does is :func:`train` with a :class:`TrainSettings`.
-Hyperparameters come from a YAML file in rl-zoo3's layout (``hyperparams/ppo.yml``: one top-level
-key per env id, PPO keyword arguments below it, ``policy_kwargs`` as a Python ``dict(...)`` string,
-``normalize`` as a dict string, ``env_kwargs`` for the residual interface).
+Hyperparameters come from a YAML file in rl-zoo3's layout (``agents/hyperparams/<algo>.yml``: one
+top-level key per registered env id, the algorithm's keyword arguments below it, ``policy_kwargs`` as
+a Python ``dict(...)`` string, ``normalize`` as a dict string, ``env_kwargs`` the keywords of the
+env id's entry point, :func:`agents.env.make_residual_env`). rl-zoo3 reads the same file
+(``python -m rl_zoo3.train --algo ppo --env FFSMResidual-v0 --gym-packages agents -conf
+agents/hyperparams/ppo.yml``); :func:`train` runs it on the batched simulator instead of one env per
+process, selects the best model on validation episodes (seeds from
+:data:`~ffsm_gym.randomization.VALIDATION_SEED`, disjoint from the evaluation seeds) and records
+what it did.
 """
 
 from __future__ import annotations
@@ -22,21 +28,22 @@ from typing import Any, Final
 import numpy as np
 import yaml
 
+from agents.env import RESIDUAL_IDS, residual_setup
 from agents.files import read_config, save_agent
-from agents.interface import ResidualConfig
-from ffsm_gym.randomization import Randomization
+from agents.policy import ALGORITHMS
+from ffsm_gym.randomization import VALIDATION_SEED, Randomization
 
-#: The hyperparameter file's key for this task.
+#: The default env id (the residual on TD-LnSMC).
 ENV_ID: Final = "FFSMResidual-v0"
-#: The packaged hyperparameter file (``agents/hyperparams/ppo.yml``).
-DEFAULT_HYPERPARAMS: Final = Path(str(importlib.resources.files("agents") / "hyperparams" / "ppo.yml"))
-#: PPO keyword arguments taken from the hyperparameter file.
-PPO_KEYS: Final = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef",
-                   "vf_coef", "max_grad_norm", "learning_rate", "target_kl")
+#: The packaged hyperparameter files, one per algorithm (``agents/hyperparams/<algo>.yml``).
+HYPERPARAMS_DIR: Final = Path(str(importlib.resources.files("agents") / "hyperparams"))
+DEFAULT_HYPERPARAMS: Final = HYPERPARAMS_DIR / "ppo.yml"
 #: The file of a checkpoint that makes a resume exact (environments and RNG states).
 RESUME_FILE: Final = "resume.pkl"
-#: Keys of the file that are not PPO keyword arguments.
+#: Keys of the file that are not keyword arguments of the algorithm.
 META_KEYS: Final = ("n_envs", "n_timesteps", "policy", "policy_kwargs", "normalize", "env_kwargs")
+#: Validation episodes of the best-model selection (one per sub-env of the evaluation env).
+VALIDATION_EPISODES: Final = 4
 
 
 @dataclass(frozen=True)
@@ -44,37 +51,62 @@ class TrainSettings:
     """What one training run does (the command-line options of ``train.py``)."""
 
     out: Path = Path("runs")  #: run directory parent; the run goes to ``out/<run name>``
-    hyperparams: Path = DEFAULT_HYPERPARAMS  #: rl-zoo3 style YAML file
+    env_id: str = ENV_ID  #: a registered residual id (:data:`agents.env.RESIDUAL_IDS`)
+    algo: str = "ppo"  #: a key of :data:`agents.policy.ALGORITHMS`
+    hyperparams: Path | None = None  #: rl-zoo3 style YAML file (default: ``agents/hyperparams/<algo>.yml``)
     timesteps: int | None = None  #: total agent steps (default: the file's ``n_timesteps``)
     seed: int = 0  #: seeds PPO, torch and every environment
     n_envs: int | None = None  #: parallel plants (default: the file's ``n_envs``)
     resume: Path | None = None  #: a checkpoint directory to continue from
     eval_freq: int = 25_000  #: [agent steps, all envs] between evaluations on the nominal case
     checkpoint_freq: int = 50_000  #: [agent steps, all envs] between checkpoints
-    run_name: str | None = None  #: default ``residual_ppo_s<seed>_<UTC time>``
+    run_name: str | None = None  #: default ``<env id>_<algo>_s<seed>_<UTC time>``
     progress_bar: bool = True  #: show SB3's progress bar
     extra: dict[str, Any] = field(default_factory=dict)  #: overrides of hyperparameter keys
 
 
-def load_hyperparams(path: Path, env_id: str = ENV_ID) -> dict[str, Any]:
-    """Read the ``env_id`` section of an rl-zoo3 style hyperparameter file.
+def algorithm_class(algo: str) -> Any:
+    """The learning algorithm's class (``ppo``, ``sac``, ``td3``, ``tqc``).
+
+    Raises:
+        ValueError: naming the valid algorithms for an unknown one.
+        ImportError: if its library is not installed (sb3-contrib for TQC: the ``rl-extra`` extra).
+    """
+    import importlib
+
+    if algo not in ALGORITHMS:
+        raise ValueError(f"unknown algo {algo!r}; valid: {list(ALGORITHMS)}")
+    module, name = ALGORITHMS[algo]
+    try:
+        return getattr(importlib.import_module(module), name)
+    except ImportError as exc:
+        extra = "rl" if module == "stable_baselines3" else "rl-extra"
+        raise ImportError(f"algo {algo!r} needs {module}: pip install 'ffsm-gym[{extra}]'") from exc
+
+
+def load_hyperparams(path: Path, env_id: str = ENV_ID, algo: str = "ppo") -> dict[str, Any]:
+    """Read the ``env_id`` section of an rl-zoo3 style hyperparameter file for ``algo``.
 
     Raises:
         FileNotFoundError: if the file does not exist.
-        ValueError: naming the file and key if the section is missing or a key is unknown.
+        ValueError: naming the file and key if the section is missing or a key is neither a meta key
+            nor a keyword argument of the algorithm.
     """
+    import inspect
+
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"hyperparameter file {path} does not exist")
     with open(path) as f:
         doc = yaml.safe_load(f)
-    if not isinstance(doc, dict) or env_id not in doc:
+    if not isinstance(doc, dict) or env_id not in doc or not isinstance(doc[env_id], dict):
         raise ValueError(f"{path} has no section {env_id!r}")
     params = dict(doc[env_id])
-    unknown = set(params) - set(PPO_KEYS) - set(META_KEYS)
+    valid = set(inspect.signature(algorithm_class(algo).__init__).parameters) - {"self", "env", "policy"}
+    unknown = set(params) - valid - set(META_KEYS)
     if unknown:
-        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)} in {env_id}; valid: "
-                         f"{sorted(PPO_KEYS + META_KEYS)}")
+        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)} in {env_id} for {algo}; valid: "
+                         f"{sorted(valid | set(META_KEYS))}")
     for key in ("policy_kwargs", "normalize"):
         if isinstance(params.get(key), str):
             params[key] = _parse_dict(path, key, params[key])
@@ -92,25 +124,31 @@ def _parse_dict(path: Path, key: str, text: str) -> dict[str, Any]:
     return value
 
 
-def _run_config(settings: TrainSettings, params: dict[str, Any]) -> dict[str, Any]:
+def _run_config(settings: TrainSettings, params: dict[str, Any], hyperparams: Path) -> dict[str, Any]:
     """The JSON-serializable record of everything that defines the run."""
-    env_kwargs = dict(params.get("env_kwargs") or {})
-    randomize = env_kwargs.pop("randomize", True)
-    residual = ResidualConfig(**env_kwargs)
+    import gymnasium as gym
     import stable_baselines3
     import torch
 
+    env_kwargs = {**gym.spec(settings.env_id).kwargs, **dict(params.get("env_kwargs") or {})}
+    residual, physics, scenarios = residual_setup(**env_kwargs)  # validates the keywords
     return {
+        "env_id": settings.env_id,
+        "algo": settings.algo,
+        "env_kwargs": env_kwargs,
         "residual": dataclasses.asdict(residual),
-        "randomization": dataclasses.asdict(Randomization()) if randomize else None,
-        "ppo": {k: params[k] for k in PPO_KEYS if k in params},
+        "scenarios": list(scenarios),
+        "randomization": dataclasses.asdict(Randomization()) if "randomization" in physics else None,
+        "noise_std": physics["noise_std"],
+        "hyper": {k: v for k, v in params.items() if k not in META_KEYS},
         "policy": params.get("policy", "MlpPolicy"),
         "policy_kwargs": params.get("policy_kwargs", {}),
         "normalize": params.get("normalize", {"norm_obs": True, "norm_reward": True}),
         "n_envs": settings.n_envs or int(params.get("n_envs", 16)),
         "timesteps": int(settings.timesteps or float(params.get("n_timesteps", 1e6))),
         "seed": settings.seed,
-        "hyperparams_file": _display_path(settings.hyperparams),
+        "validation": {"episodes": VALIDATION_EPISODES, "first_seed": VALIDATION_SEED},
+        "hyperparams_file": _display_path(hyperparams),
         "versions": {"python": platform.python_version(), "torch": torch.__version__,
                      "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__},
     }
@@ -161,20 +199,21 @@ def _display_path(path: Path) -> str:
 
 
 def make_envs(config: dict[str, Any], seed: int) -> tuple[Any, Any]:
-    """Training env (randomized, normalized) and evaluation env (the paper's nominal case)."""
+    """Training env (normalized) and validation env (fixed held-apart episodes) of a run's config."""
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from agents.vec_env import ResidualVecEnv
 
-    residual = ResidualConfig(**config["residual"])
-    rand = config["randomization"]
-    train_env = ResidualVecEnv(config["n_envs"], residual,
-                               randomization=None if rand is None else Randomization(**rand))
+    residual, physics, scenarios = residual_setup(**config["env_kwargs"])
+    train_env = ResidualVecEnv(config["n_envs"], residual, scenarios=scenarios, **physics)
     train_env.seed(seed)
     norm = config["normalize"]
-    train_env = VecNormalize(VecMonitor(train_env), gamma=config["ppo"].get("gamma", 0.99), **norm)
-    eval_env = ResidualVecEnv(1, residual)  # nominal: the paper's disturbance and unknown dynamics
-    eval_env.seed(seed + 10_000)
+    gamma = config["hyper"].get("gamma", 0.99)
+    train_env = VecNormalize(VecMonitor(train_env), gamma=gamma, **norm)
+    episodes = config["validation"]["episodes"]
+    first = config["validation"]["first_seed"]
+    eval_env = ResidualVecEnv(episodes, residual, scenarios=scenarios,
+                              fixed_seeds=range(first, first + episodes), **physics)
     eval_env = VecNormalize(VecMonitor(eval_env), training=False, norm_reward=False,
                             norm_obs=norm.get("norm_obs", True))
     return train_env, eval_env
@@ -222,7 +261,8 @@ def _callbacks(run_dir: Path, config: dict[str, Any], train_env: Any, eval_env: 
             return True
 
     n_envs = config["n_envs"]
-    evaluation = EvalCallback(eval_env, n_eval_episodes=1, eval_freq=max(1, settings.eval_freq // n_envs),
+    evaluation = EvalCallback(eval_env, n_eval_episodes=config["validation"]["episodes"],
+                              eval_freq=max(1, settings.eval_freq // n_envs),
                               log_path=str(run_dir / "eval"), deterministic=True, verbose=0,
                               callback_on_new_best=SaveAgent(run_dir / "best"))
     _continue_learning_curve(evaluation, run_dir / "eval" / "evaluations.npz", config.get("num_timesteps", 0))
@@ -258,22 +298,33 @@ def _record_time(path: Path, seconds: float, start_step: int, end_step: int) -> 
     tmp.replace(path)
 
 
-def train(settings: TrainSettings) -> Path:
-    """Train (or resume) the residual agent; return the run directory.
+def _zero_residual(model: Any) -> None:
+    """Zero the action head, so that before training the agent's mean residual is zero (the base)."""
+    import torch
 
-    The run directory holds ``best/`` (best on the nominal case), ``final/``, ``checkpoints/``,
-    ``eval/evaluations.npz`` (the learning curve), ``tb/`` (TensorBoard) and ``train_time.json``.
-    Resuming from a periodic checkpoint (``checkpoints/step_*``) continues exactly as the
-    uninterrupted run would have (same parameters; tested). Ctrl-C saves ``checkpoints/interrupted``:
-    the model and statistics at that moment, resumable but not bit-identical (the rollout under way
-    is lost and the environments start new episodes).
+    head = getattr(model.policy, "action_net", None)  # PPO
+    if head is None:
+        head = model.actor.mu  # SAC, TD3 (the actor's mean), TQC
+    torch.nn.init.zeros_(head.weight)
+    torch.nn.init.zeros_(head.bias)
+
+
+def train(settings: TrainSettings) -> Path:
+    """Train (or resume) a residual agent; return the run directory.
+
+    The run directory holds ``best/`` (best mean return on the validation episodes), ``final/``,
+    ``checkpoints/``, ``eval/evaluations.npz`` (the learning curve on the validation episodes), ``tb/``
+    (TensorBoard) and ``train_time.json``. Resuming a PPO run from a periodic checkpoint
+    (``checkpoints/step_*``) continues exactly as the uninterrupted run would have (same parameters;
+    tested). Ctrl-C saves ``checkpoints/interrupted``: the model and statistics at that moment,
+    resumable but not bit-identical (the rollout under way is lost and the environments start new
+    episodes; an off-policy algorithm's replay buffer is not saved).
 
     Raises:
         FileNotFoundError: if the hyperparameter file or the resume checkpoint is missing.
         ValueError: for a bad hyperparameter file, checkpoint or setting.
     """
     import torch
-    from stable_baselines3 import PPO
 
     if settings.seed < 0:
         raise ValueError(f"seed must be non-negative, got {settings.seed}")
@@ -283,15 +334,20 @@ def train(settings: TrainSettings) -> Path:
         if settings.timesteps is not None:
             config["timesteps"] = int(settings.timesteps)
     else:
-        params = load_hyperparams(settings.hyperparams)
+        if settings.env_id not in RESIDUAL_IDS:
+            raise ValueError(f"unknown env id {settings.env_id!r}; valid: {list(RESIDUAL_IDS)}")
+        hyperparams = settings.hyperparams or HYPERPARAMS_DIR / f"{settings.algo}.yml"
+        params = load_hyperparams(hyperparams, settings.env_id, settings.algo)
         params.update(settings.extra)
-        config = _run_config(settings, params)
+        config = _run_config(settings, params, hyperparams)
         done = 0
     for key in ("n_envs", "timesteps"):
         if config[key] < 1:
             raise ValueError(f"{key} must be positive, got {config[key]}")
+    algorithm = algorithm_class(config["algo"])
     seed = config["seed"]
-    name = settings.run_name or f"residual_ppo_s{seed}_{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}"
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime())
+    name = settings.run_name or f"{config['env_id']}_{config['algo']}_s{seed}_{stamp}"
     resume = None if settings.resume is None else Path(settings.resume)
     in_run = resume is not None and resume.parent.name == "checkpoints"
     run_dir = resume.parent.parent if in_run else settings.out / name
@@ -321,24 +377,22 @@ def train(settings: TrainSettings) -> Path:
             train_env.obs_rms, train_env.ret_rms = stats.obs_rms, stats.ret_rms
         # force_reset=False keeps the saved last observation, which belongs to the pickled envs;
         # without them the envs are new and must be reset
-        model = PPO.load(resume / "model.zip", env=train_env, device="cpu", force_reset=state is None,
-                         tensorboard_log=str(run_dir / "tb"))
+        model = algorithm.load(resume / "model.zip", env=train_env, device="cpu", force_reset=state is None,
+                               tensorboard_log=str(run_dir / "tb"))
         if state is not None:
             _restore_rng(state["rng"])  # after load, which re-seeds
     else:
-        model = PPO(config["policy"], train_env, seed=seed, device="cpu", verbose=0,
-                    tensorboard_log=str(run_dir / "tb"), policy_kwargs=config["policy_kwargs"],
-                    **config["ppo"])
-        # Before training the agent is TD-LnSMC: a zero action head gives a zero mean residual.
-        torch.nn.init.zeros_(model.policy.action_net.weight)
-        torch.nn.init.zeros_(model.policy.action_net.bias)
+        model = algorithm(config["policy"], train_env, seed=seed, device="cpu", verbose=0,
+                          tensorboard_log=str(run_dir / "tb"), policy_kwargs=config["policy_kwargs"],
+                          **config["hyper"])
+        _zero_residual(model)  # before training the agent is the base controller
     remaining = config["timesteps"] - model.num_timesteps
     start = time.perf_counter()
     try:
         if remaining > 0:
             model.learn(remaining, callback=_callbacks(run_dir, config, train_env, eval_env, settings),
                         progress_bar=settings.progress_bar, reset_num_timesteps=settings.resume is None,
-                        tb_log_name="ppo")
+                        tb_log_name=config["algo"])
     except KeyboardInterrupt:
         target = save_agent(run_dir / "checkpoints" / "interrupted", model, train_env,
                             {**config, "num_timesteps": model.num_timesteps})

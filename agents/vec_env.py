@@ -21,43 +21,147 @@ from agents.interface import ResidualConfig, observation_size
 from ffsm_gym.vector import FFSMTrackVectorEnv
 
 
+class ScenarioMix:
+    """Batched plants of several scenarios behind one batch: sub-env ``i`` runs ``scenarios[i % S]``.
+
+    It offers the part of :class:`~ffsm_gym.vector.FFSMTrackVectorEnv` the residual loop uses
+    (``reset`` with per-sub-env seeds or a ``reset_mask``, ``step``, ``template``), each scenario's
+    sub-environments stepped as one batch. ``scenario_of`` gives sub-env ``i``'s scenario index.
+    """
+
+    def __init__(self, num_envs: int, scenarios: Sequence[str], scenario_of: Sequence[int] | None = None,
+                 **env_kwargs: Any) -> None:
+        if not scenarios:
+            raise ValueError("scenarios must name at least one scenario")
+        of = np.array([i % len(scenarios) for i in range(num_envs)] if scenario_of is None else scenario_of)
+        self.num_envs = num_envs
+        self.groups = [np.flatnonzero(of == g) for g in range(len(scenarios))]
+        if any(len(idx) == 0 for idx in self.groups):
+            raise ValueError(f"num_envs={num_envs} leaves a scenario of {list(scenarios)} without a sub-env")
+        self.envs = [FFSMTrackVectorEnv(len(idx), scenario=name, **env_kwargs)
+                     for name, idx in zip(scenarios, self.groups, strict=True)]
+        #: The first scenario's template env (the configuration they share but the reference).
+        self.template = self.envs[0].template
+        self._obs = np.zeros((num_envs, self.template.observation_space.shape[0]), np.float32)
+
+    def reset(self, seed: list[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset all sub-environments or those of ``options["reset_mask"]``.
+
+        Sub-env ``i`` is reset with ``seed[i]``.
+        """
+        mask = None if options is None else options.get("reset_mask")
+        for env, idx in zip(self.envs, self.groups, strict=True):
+            seeds = None if seed is None else [seed[i] for i in idx]
+            if mask is not None:
+                if mask[idx].any():
+                    obs, _ = env.reset(seed=seeds, options={"reset_mask": mask[idx]})
+                    self._obs[idx] = obs
+                continue
+            obs, _ = env.reset(seed=seeds)
+            self._obs[idx] = obs
+        return self._obs.copy(), {}
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                 dict[str, Any]]:
+        """Step every sub-environment.
+
+        ``info`` holds the true angles ``q`` and the applied torques ``tau``.
+        """
+        b = self.num_envs
+        obs, reward = np.empty_like(self._obs), np.empty(b)
+        terminated, truncated = np.empty(b, bool), np.empty(b, bool)
+        q, tau = np.empty((b, actions.shape[1])), np.empty((b, actions.shape[1]))
+        for env, idx in zip(self.envs, self.groups, strict=True):
+            o, r, te, tr, info = env.step(actions[idx])
+            obs[idx], reward[idx], terminated[idx], truncated[idx] = o, r, te, tr
+            q[idx], tau[idx] = info["q"], info["tau"]
+        self._obs = obs
+        return obs, reward, terminated, truncated, {"q": q, "tau": tau}
+
+
 class ResidualVecEnv(VecEnv):
     """``num_envs`` residual-agent envs on the batched simulator.
 
     Args:
         num_envs: number of plants.
         config: the residual interface settings.
+        scenarios: the reference scenarios; sub-env ``i`` runs ``scenarios[i % len(scenarios)]``.
+        fixed_seeds: seed every :meth:`reset` with these (one per sub-env) instead of the seeds of
+            :meth:`seed` (once) and the continuing streams after: a fixed validation set.
         **env_kwargs: keywords of :class:`ffsm_gym.env.FFSMTrackEnv` (e.g. ``randomization``).
     """
 
-    def __init__(self, num_envs: int, config: ResidualConfig | None = None, **env_kwargs: Any) -> None:
+    def __init__(self, num_envs: int, config: ResidualConfig | None = None,
+                 scenarios: Sequence[str] = ("time-varying",), fixed_seeds: Sequence[int] | None = None,
+                 **env_kwargs: Any) -> None:
         self.config = ResidualConfig() if config is None else config
-        self.physics = FFSMTrackVectorEnv(num_envs, **env_kwargs)
+        if fixed_seeds is not None and len(fixed_seeds) != num_envs:
+            raise ValueError(f"fixed_seeds must have {num_envs} seeds (one per sub-env), "
+                             f"got {len(fixed_seeds)}")
+        self.fixed_seeds = None if fixed_seeds is None else [int(s) for s in fixed_seeds]
+        # With a relative reward, sub-env N + i is the shadow of sub-env i: the same scenario and seed
+        # (so the same plant, disturbance and noise draws), under the base controller alone.
+        self.relative = self.config.relative
+        of = [i % len(scenarios) for i in range(num_envs)]
+        self.physics = ScenarioMix(2 * num_envs if self.relative else num_envs, tuple(scenarios),
+                                   of * 2 if self.relative else of, **env_kwargs)
         tpl = self.physics.template
         self.core = ResidualCore(base_controller(self.config, tpl), self.config, tpl.torque_limit)
+        self.shadow = base_controller(self.config, tpl) if self.relative else None
         n = tpl.chain.n_dof
-        obs_space = spaces.Box(-np.inf, np.inf, (observation_size(n),), np.float32)
-        super().__init__(num_envs, obs_space, spaces.Box(-1.0, 1.0, (n,), np.float32))
+        obs_space = spaces.Box(-np.inf, np.inf, (observation_size(n, self.config),), np.float32)
+        super().__init__(num_envs, obs_space,
+                         spaces.Box(-1.0, 1.0, (self.config.action_size(n),), np.float32))
         self._obs = np.zeros((num_envs, tpl.observation_space.shape[0]), np.float32)
-        self._actions = np.zeros((num_envs, n), np.float32)
+        self._shadow_obs = np.zeros_like(self._obs)
+        self._shadow_start = np.ones(num_envs, dtype=bool)
+        self._actions = np.zeros((num_envs, self.config.action_size(n)), np.float32)
+        self._episode_rng = np.random.default_rng()
 
     # ------------------------------------------------------------------------------------------
     def reset(self) -> np.ndarray:
-        """Reset every plant (seeds from :meth:`seed`, consumed once); return agent observations."""
+        """Reset every plant (seeds from :meth:`seed`, consumed once, or ``fixed_seeds``)."""
         seeds = self._seeds
         seed = None if seeds[0] is None else [int(s) if s is not None else None for s in seeds]
-        self._obs, _ = self.physics.reset(seed=seed)
+        if self.fixed_seeds is not None:
+            seed = list(self.fixed_seeds)
+        # Later episodes are seeded from a generator of the first seed: a pair's agent and shadow get the
+        # same seed, whatever the vector env's own autoresets drew in between.
+        self._episode_rng = np.random.default_rng(seed[0] if seed is not None else None)
+        if self.relative and seed is not None:
+            seed = seed * 2
+        obs, _ = self.physics.reset(seed=seed)
+        self._split(obs, np.ones(self.num_envs, dtype=bool))
         self._reset_seeds()
         self.core.begin(self._obs, np.ones(self.num_envs, dtype=bool))
         return self.core.observe(self._obs)
+
+    def _split(self, obs: np.ndarray, reset: np.ndarray) -> None:
+        """Take the agents' and the shadows' observations from the physics batch."""
+        b = self.num_envs
+        self._obs = obs[:b]
+        if self.relative:
+            self._shadow_obs = obs[b:]
+            self._shadow_start = self._shadow_start | reset
 
     def step_async(self, actions: np.ndarray) -> None:
         """Store the agents' actions ``(N, n)``."""
         self._actions = np.asarray(actions)
 
     def _physics_step(self, total: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        obs, _, terminated, truncated, info = self.physics.step(total)
-        return obs, terminated, truncated, info
+        if not self.relative:
+            obs, _, terminated, truncated, info = self.physics.step(total)
+            return obs, terminated, truncated, info
+        b = self.num_envs
+        shadow = self.shadow.predict(self._shadow_obs, episode_start=self._shadow_start)[0]
+        self._shadow_start = np.zeros(b, dtype=bool)
+        obs, _, terminated, truncated, info = self.physics.step(np.concatenate([total, shadow]))
+        self._shadow_obs = obs[b:]
+        # a pair ends together: the agent's episode is what counts, its shadow follows it
+        ended = terminated[:b] | truncated[:b] | terminated[b:] | truncated[b:]
+        return obs[:b], terminated[:b], truncated[:b] | (ended & ~terminated[:b]), {
+            "q": info["q"][:b], "q_base": info["q"][b:], "tau": info["tau"][:b], "tau_base": info["tau"][b:]}
 
     def step_wait(self) -> VecEnvStepReturn:
         """Run one agent period on every plant; reset those whose episode ended."""
@@ -70,7 +174,14 @@ class ResidualVecEnv(VecEnv):
                 infos[i]["terminal_observation"] = terminal[i]
                 infos[i]["TimeLimit.truncated"] = bool(r.truncated[i] and not r.terminated[i])
                 infos[i]["diverged"] = bool(r.terminated[i])
-            obs, _ = self.physics.reset(options={"reset_mask": done})
+            seeds: list[int | None] = [None] * self.num_envs
+            for i in np.flatnonzero(done):
+                seeds[i] = int(self._episode_rng.integers(2**31))
+            mask = np.concatenate([done, done]) if self.relative else done
+            obs, _ = self.physics.reset(seed=seeds * 2 if self.relative else seeds,
+                                        options={"reset_mask": mask})
+            self._split(obs, done)
+            obs = self._obs
         else:
             obs = r.obs
         self._obs = obs

@@ -1,243 +1,413 @@
-"""The residual agent against the four controllers: ``python -m ffsm_lab.residual_report RUN [RUN ...]``.
+"""Does a learned residual earn its place? ``python evaluate.py --report residual --runs DIR [DIR ...]``.
 
-Writes ``reports/residual/`` (or ``--out``): the paper's nominal time-varying case and the constant
-case (one deterministic episode each), held-out randomized episodes (the training distribution
-``Randomization()`` with seeds never used in training), the learning curves and training times of
-every run, a tidy ``metrics.csv`` and ``README.md``. Each RUN is a training run directory
-(``train.py``'s output); its ``best/`` agent is evaluated. Every evaluation goes through
-:func:`ffsm_gym.evaluation.evaluate_policy`, the recorder every other evaluation uses.
+Every training run directory given (``train.py``'s output; ``--runs`` also takes parents of run
+directories) is one seed of one agent: its ``config.json`` names the env id and the algorithm, so
+runs group into agents (``residual-ppo`` on TD-LnSMC, ``residual-ppo-tde`` on TD-LnSMC + TDE, other
+algorithms ``residual-<algo>``). Each seed's ``best/`` model (selected on validation episodes, seeds
+from 700000) is evaluated beside the peers (TD-LnSMC, ``tdlnsmc-tuned``, ``tdlnsmc-tde``) on the
+cases of :data:`CASES`, whose seeds are disjoint from training, tuning and validation.
+
+**Statistics.** A *score* is a summed-over-joints metric of one episode divided by TD-LnSMC's on the
+same episode (lower is better). Across the training seeds of an agent the report gives the
+interquartile mean (IQM) of the scores with a stratified bootstrap 95 % interval (rliable, strata =
+episodes), and the probability of improvement over each peer (rliable's, per episode, averaged).
+The goals of the comparison (:func:`goal_rows`) are checked seed by seed. Every claim of the
+README is generated from these numbers.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
-from collections.abc import Sequence
-from dataclasses import replace
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, NamedTuple
 
 import numpy as np
 
 from ffsm_gym.files import atomic_directory
-from ffsm_gym.metrics import MetricRow
-from ffsm_gym.randomization import Randomization
+from ffsm_gym.params import Disturbance
 from ffsm_lab.evaluate import Evaluation, evaluate_policy
-from ffsm_lab.paper.study import paper_controllers
-from ffsm_lab.records import write_metrics_csv
-from ffsm_lab.registry import CASES
-from ffsm_lab.tables import format_table
+from ffsm_lab.peers_report import Peer, peers
+from ffsm_lab.records import per_episode, write_metrics_csv
+from ffsm_lab.registry import CASES, EvalCase
+from ffsm_lab.stats import Interval, improvement_probability, mean_ci, seed_aggregate
+from ffsm_lab.tables import markdown_table
 
-#: First seed of the held-out randomized episodes (training uses seeds 0..n_envs+2 and their streams).
-HELD_OUT_SEED: Final = 900_000
-GOAL_METRICS: Final = ("IAE", "IATE")
-
-
-def _mean(rows: Sequence[MetricRow], policy: str, metric: str, joint: str) -> float:
-    values = [r.value for r in rows if r.policy == policy and r.metric == metric and r.joint == joint
-              and r.convention in ("integral", "-") and r.window == "full" and not r.diverged]
-    return float(np.mean(values)) if values else float("nan")
-
-
-def _misses(rows: Sequence[MetricRow], agent: str) -> list[str]:
-    """Where ``agent`` fails the goal: IAE/IATE not below TD-LnSMC's, or ISE above, per joint."""
-    fails = []
-    for joint in ("q0", "q1", "q2"):
-        for metric in (*GOAL_METRICS, "ISE"):
-            ours, base = _mean(rows, agent, metric, joint), _mean(rows, "tdlnsmc", metric, joint)
-            if not ours < base if metric in GOAL_METRICS else ours > base:
-                fails.append(f"{metric} {joint} {ours:.4g} vs {base:.4g}")
-    return fails
-
-
-def _goal_lines(rows: Sequence[MetricRow], agents: Sequence[str]) -> list[str]:
-    """Per agent: does it beat TD-LnSMC on IAE and IATE on every joint, without worse ISE?"""
-    lines = []
-    for agent in agents:
-        fails = _misses(rows, agent)
-        lines.append(f"- {agent}: " + ("**meets the goal**" if not fails else "misses: " + "; ".join(fails)))
-    return lines
+#: The label of the reference of every score (TD-LnSMC, table 2 gains).
+REFERENCE: Final = "tdlnsmc"
+#: Agents by (env id, algorithm).
+AGENT_NAMES: Final = {("FFSMResidual-v0", "ppo"): "residual-ppo",
+                      ("FFSMResidualTDE-v0", "ppo"): "residual-ppo-tde"}
+#: Cases outside the training distribution (payload, disturbances beyond its ranges).
+OOD_CASES: Final = {c.name: c for c in (
+    EvalCase("payload", "time-varying, table 2 gains, the Table 1 target grasped (unknown to every policy)",
+             env_items=(("payload", True),)),
+    EvalCase("disturbance-40Nm", "time-varying, table 2 gains, disturbance 40 N m at 10 rad/s (training: "
+             "0-25 N m)", env_items=(("disturbance", Disturbance(amplitude=40.0)),)),
+    EvalCase("disturbance-25rad/s", "time-varying, table 2 gains, disturbance 15 N m at 25 rad/s (training: "
+             "2-15 rad/s)", env_items=(("disturbance", Disturbance(frequency=25.0)),)),
+)}
+#: The cases and their episode counts.
+EPISODES: Final = {"time-varying": 1, "constant": 1, "randomized": 50, "noise-0.01": 10, "noise-0.05": 10,
+                   "payload": 1, "disturbance-40Nm": 1, "disturbance-25rad/s": 1}
+#: The three cases of the goals against TD-LnSMC.
+GOAL_CASES: Final = ("time-varying", "constant", "randomized")
+HEADLINE: Final = ("IAE", "IATE")
+#: The metrics of the per-case tables.
+CASE_METRICS: Final = ("IAE", "IATE", "ISE", "torque_tv")
+#: Goal thresholds: ISE at most this factor of TD-LnSMC's; torque total variation at most this.
+ISE_SLACK: Final = 1.005
+TV_LIMIT: Final = 1.25
 
 
-def _findings(evaluations: dict[str, list[Evaluation]], agents: list[str]) -> list[str]:
-    """Data-driven summary: how many seeds meet the goal per case, and the size of the changes."""
-    lines = ["## Findings", ""]
-    for case, evals in evaluations.items():
-        rows = [r for e in evals for r in e.rows]
-        met = [a for a in agents if not _misses(rows, a)]
-        ratios = {m: [_mean(rows, a, m, "q2") / _mean(rows, "tdlnsmc", m, "q2") for a in agents]
-                  for m in ("IAE", "IATE")}
-        tv = [sum(_mean(rows, a, "torque_tv", j) for j in ("q0", "q1", "q2"))
-              / sum(_mean(rows, "tdlnsmc", "torque_tv", j) for j in ("q0", "q1", "q2")) for a in agents]
-        lines.append(f"- **{case}**: {len(met)} of {len(agents)} seeds meet the goal"
-                     + (f" ({', '.join(met)})" if met else "")
-                     + f"; joint 2's IAE is {min(ratios['IAE']):.2f}-{max(ratios['IAE']):.2f} and its "
-                     f"IATE {min(ratios['IATE']):.2f}-{max(ratios['IATE']):.2f} times TD-LnSMC's across the "
-                     f"seeds; the torque total variation (sum over joints) is {min(tv):.2f}-{max(tv):.2f} "
-                     "times TD-LnSMC's.")
-    return lines
+def case(name: str) -> EvalCase:
+    """An evaluation case of the registry or of :data:`OOD_CASES`."""
+    return OOD_CASES[name] if name in OOD_CASES else CASES[name]
 
 
-def _curve_lines(training: list[dict[str, Any]]) -> list[str]:
-    """How each learning curve left and regained its first evaluation's return."""
-    out = []
-    for t in training:
-        back = "never above it again"
-        if t["recovered_at"]:
-            back = f"first above it again at {t['recovered_at']:,} steps"
-        out.append(f"- seed {t['seed']}: first evaluation {t['first']:.0f}, lowest {t['lowest']:.0f} at "
-                   f"{t['lowest_at']:,} steps, {back}; best {t['best']:.0f}.")
+@dataclass(frozen=True)
+class Run:
+    """One training seed of one agent."""
+
+    agent: str  #: e.g. ``"residual-ppo"``
+    seed: int
+    path: Path  #: the run directory
+    config: Mapping[str, Any]
+
+    @property
+    def model(self) -> Path:
+        """The evaluated model: the run's ``best/`` (validation), else ``final/``."""
+        return self.path / "best" if (self.path / "best").is_dir() else self.path / "final"
+
+    @property
+    def label(self) -> str:
+        """The rows' policy label, e.g. ``"residual-ppo s3"``."""
+        return f"{self.agent} s{self.seed}"
+
+
+def find_runs(paths: Sequence[str | Path]) -> list[Run]:
+    """The run directories among ``paths`` and their children (a run holds ``final/config.json``).
+
+    Raises:
+        ValueError: if no run is found, or two runs are the same agent and seed.
+    """
+    dirs: list[Path] = []
+    for p in map(Path, paths):
+        dirs += [p] if (p / "final" / "config.json").is_file() else sorted(
+            d for d in p.iterdir() if (d / "final" / "config.json").is_file()) if p.is_dir() else []
+    runs = []
+    for d in dirs:
+        config = json.loads((d / "final" / "config.json").read_text())
+        key = (config.get("env_id", "FFSMResidual-v0"), config.get("algo", "ppo"))
+        agent = AGENT_NAMES.get(key, f"residual-{key[1]}" + ("-tde" if "TDE" in key[0] else ""))
+        runs.append(Run(agent, int(config["seed"]), d, config))
+    if not runs:
+        raise ValueError(f"no training run (a directory with final/config.json) in {[str(p) for p in paths]}")
+    seen = [(r.agent, r.seed) for r in runs]
+    if len(set(seen)) != len(seen):
+        raise ValueError(f"two runs of the same agent and seed among {[str(r.path) for r in runs]}")
+    return sorted(runs, key=lambda r: (r.agent, r.seed))
+
+
+def _agent_policy(run: Run) -> str:
+    """The learned policy that loads a run's model.
+
+    Any of them does: the model's ``config.json`` names its base controller.
+    """
+    from agents.registry import LEARNED
+
+    return run.agent if run.agent in LEARNED else "residual-ppo"
+
+
+def evaluate_all(runs: Sequence[Run], episodes: Mapping[str, int], peer_list: Sequence[Peer],
+                 progress: bool | None = None,
+                 duration: float | None = None) -> dict[str, dict[str, Evaluation]]:
+    """Case -> label -> evaluation, for the peers and every run."""
+    env = {} if duration is None else {"duration": duration}
+    out: dict[str, dict[str, Evaluation]] = {}
+    for name, n in episodes.items():
+        c = case(name)
+        evs = {p.label: evaluate_policy(p.policy, c, n, gains=p.gains, label=p.label, env_overrides=env,
+                                        keep_trajectories=(0,), progress=progress)
+               for p in peer_list}
+        for run in runs:
+            evs[run.label] = evaluate_policy(_agent_policy(run), c, n, model_path=run.model, label=run.label,
+                                             env_overrides=env, keep_trajectories=(0,), progress=progress)
+        out[name] = evs
     return out
 
 
-def _spread_table(rows: Sequence[MetricRow], policies: Sequence[str]) -> str:
-    """Mean +/- std over the randomized episodes (integral convention), policies as rows."""
-    head = "| policy | " + " | ".join(f"{m} {j}" for m in ("ISE", "IAE", "IATE") for j in ("q0", "q1", "q2"))
-    lines = [head + " | diverged |", "|---" * 11 + "|"]
-    for p in policies:
-        cells = []
-        for m in ("ISE", "IAE", "IATE"):
-            for j in ("q0", "q1", "q2"):
-                v = [r.value for r in rows if r.policy == p and r.metric == m and r.joint == j
-                     and r.convention == "integral" and r.window == "full" and not r.diverged]
-                cells.append(f"{np.mean(v):.4g} +/- {np.std(v):.2g}" if v else "n/a")
-        n_div = len({r.episode for r in rows if r.policy == p and r.diverged})
-        lines.append(f"| {p} | " + " | ".join(cells) + f" | {n_div} |")
-    return "\n".join(lines)
+def scores(ev: Evaluation, reference: Evaluation, metric: str, joint: str | None = None) -> np.ndarray:
+    """Per-episode ``metric`` (summed over the joints, or of ``joint``) relative to ``reference``'s."""
+    joints = None if joint is None else (joint,)
+    mine = per_episode(ev.rows, metric, joints=joints)
+    ref = per_episode(reference.rows, metric, joints=joints)
+    return np.array([mine.get(e, math.nan) / ref[e] for e in sorted(ref)])
 
 
-def _learning_curves(runs: Sequence[Path], path: Path) -> list[dict[str, Any]]:
-    from ffsm_lab.plots import new_figure, save
+class AgentStat(NamedTuple):
+    """An agent's (or a peer's) score on one case and metric across seeds."""
 
-    fig, axes = new_figure(1, figsize=(8, 4.5))
-    ax = axes[0, 0]
-    info = []
+    iqm: Interval  #: IQM over seeds and episodes with its stratified bootstrap interval
+    improvement: dict[str, Interval]  #: peer -> probability that the agent scores lower
+
+
+def agent_stat(results: Mapping[str, Evaluation], labels: Sequence[str], metric: str,
+               peer_labels: Sequence[str]) -> AgentStat:
+    """The IQM of the runs ``labels`` on one case, and their probabilities of improvement over each peer.
+
+    ``peer_labels`` are the labels of the peers in ``results``.
+    """
+    ref = results[REFERENCE]
+    matrix = np.array([scores(results[label], ref, metric) for label in labels])  # (seeds, episodes)
+    iqm = seed_aggregate({"agent": matrix})["agent"]
+    improvement = {peer: improvement_probability(-matrix, -scores(results[peer], ref, metric)[None])
+                   for peer in peer_labels}
+    return AgentStat(iqm, improvement)
+
+
+def peer_interval(results: Mapping[str, Evaluation], peer: str, metric: str) -> Interval:
+    """A peer's mean score over the episodes with its bootstrap interval (deterministic: no seeds)."""
+    return mean_ci(scores(results[peer], results[REFERENCE], metric))
+
+
+class GoalRow(NamedTuple):
+    """One seed against the goals of the comparison."""
+
+    label: str
+    passed: bool
+    misses: list[str]
+
+
+def goal_rows(results: Mapping[str, Mapping[str, Evaluation]], runs: Sequence[Run]) -> list[GoalRow]:
+    """Per seed: the goals of issue 11, with the margin of every miss.
+
+    ``residual-ppo``: in each of :data:`GOAL_CASES`, IAE and IATE below TD-LnSMC's on every joint, ISE at
+    most :data:`ISE_SLACK` of it, torque total variation at most :data:`TV_LIMIT` of it (means over
+    the episodes); and summed IAE and IATE below ``tdlnsmc-tuned``'s on the randomized case.
+    ``residual-ppo-tde``: summed IAE and IATE below ``tdlnsmc-tde``'s on the randomized and the noisy
+    cases, and not above it on the out-of-distribution cases.
+    """
+    out = []
     for run in runs:
-        curve = np.load(run / "eval" / "evaluations.npz")
-        config = json.loads((run / "best" / "config.json").read_text())
-        timing = json.loads((run / "train_time.json").read_text())
-        steps, returns = curve["timesteps"], curve["results"].mean(axis=1)
-        ax.plot(steps / 1e6, returns, label=f"seed {config['seed']}")
-        low = int(np.argmin(returns))
-        again = np.flatnonzero(returns[low:] > returns[0])
-        info.append({"run": run.name, "seed": config["seed"], "best_at": config["num_timesteps"],
-                     "first": float(returns[0]), "lowest": float(returns[low]), "lowest_at": int(steps[low]),
-                     "recovered_at": int(steps[low + again[0]]) if len(again) else None,
-                     "best": float(returns.max()),
-                     "timesteps": timing["timesteps"], "seconds": timing["seconds"],
-                     "steps_per_second": timing["steps_per_second"]})
+        misses: list[str] = []
+        if run.agent == "residual-ppo":
+            for name in GOAL_CASES:
+                evs = results[name]
+                for metric, limit in (("IAE", 1.0), ("IATE", 1.0), ("ISE", ISE_SLACK)):
+                    for joint in ("q0", "q1", "q2"):
+                        r = float(np.nanmean(scores(evs[run.label], evs[REFERENCE], metric, joint)))
+                        if not (r < limit if metric != "ISE" else r <= limit):
+                            misses.append(f"{name} {metric} {joint} {r:.3f}x TD-LnSMC")
+                tv = float(np.nanmean(scores(evs[run.label], evs[REFERENCE], "torque_tv")))
+                if tv > TV_LIMIT:
+                    misses.append(f"{name} torque TV {tv:.2f}x TD-LnSMC")
+            misses += _peer_misses(results["randomized"], run, "tdlnsmc-tuned", strict=True)
+        elif run.agent == "residual-ppo-tde":
+            for name in ("randomized", "noise-0.01", "noise-0.05"):
+                misses += [f"{name}: {m}"
+                           for m in _peer_misses(results[name], run, "tdlnsmc-tde", strict=True)]
+            for name in OOD_CASES:
+                misses += [f"{name}: {m}"
+                           for m in _peer_misses(results[name], run, "tdlnsmc-tde", strict=False)]
+        else:
+            continue
+        out.append(GoalRow(run.label, not misses, misses))
+    return out
+
+
+def _peer_misses(evs: Mapping[str, Evaluation], run: Run, peer: str, strict: bool) -> list[str]:
+    if peer not in evs:
+        return [f"{peer} not evaluated (not registered)"]
+    misses = []
+    for metric in HEADLINE:
+        mine = np.mean(list(per_episode(evs[run.label].rows, metric).values()))
+        theirs = np.mean(list(per_episode(evs[peer].rows, metric).values()))
+        if (mine >= theirs) if strict else (mine > theirs):
+            misses.append(f"summed {metric} {mine / theirs:.3f}x {peer}")
+    return misses
+
+
+def learning_curves(runs: Sequence[Run], path: Path) -> dict[str, Any]:
+    """Validation return against agent steps per agent: mean over seeds and a 95 % bootstrap band."""
+    from ffsm_lab import plots
+
+    fig, axes = plots.new_figure(1, figsize=(8.0, 4.5))
+    ax = axes[0, 0]
+    info: dict[str, Any] = {}
+    for k, agent in enumerate(dict.fromkeys(r.agent for r in runs)):
+        curves = []
+        for run in (r for r in runs if r.agent == agent):
+            data = np.load(run.path / "eval" / "evaluations.npz")
+            curves.append((data["timesteps"], data["results"].mean(axis=1)))
+        steps = curves[0][0]
+        for t, _ in curves:
+            steps = steps[np.isin(steps, t)]
+        values = np.array([np.interp(steps, t, v) for t, v in curves])
+        bands = [mean_ci(values[:, i], resamples=500) for i in range(len(steps))]
+        mean = np.array([b.value for b in bands])
+        lo = np.array([b.low if len(curves) > 1 else b.value for b in bands])
+        hi = np.array([b.high if len(curves) > 1 else b.value for b in bands])
+        ax.plot(steps / 1e6, mean, color=f"C{k}", label=f"{agent} ({len(curves)} seeds)")
+        ax.fill_between(steps / 1e6, lo, hi, color=f"C{k}", alpha=0.2, linewidth=0)
+        info[agent] = {"steps": int(steps[-1]), "final": float(mean[-1]), "best": float(mean.max())}
+    ax.axhline(0.0, color="black", linewidth=0.8, linestyle="--")
     ax.set_xlabel("agent steps [millions] (1 agent step = 10 ms)")
-    ax.set_ylabel("return on the nominal case [-]")
-    ax.set_title("learning curves: deterministic return of one nominal 20 s episode")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    save(fig, path)
+    ax.set_ylabel("validation return [-] (0 = the base controller)")
+    ax.set_title("learning curves on 4 validation episodes: mean over seeds, 95 % bootstrap band",
+                 fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=9)
+    plots.save(fig, path)
     return info
 
 
-def run_comparison(runs: Sequence[Path], out: Path, n_random: int = 20, progress: bool = False) -> Path:
-    """Evaluate every run's best agent and the controllers; write the report to ``out``."""
-    runs = [Path(r) for r in runs]
-    agents = {f"residual-ppo s{json.loads((r / 'best' / 'config.json').read_text())['seed']}": r / "best"
-              for r in runs}
-    randomized = replace(CASES["time-varying"], name="randomized",
-                         label="randomized (training distribution, held-out seeds)",
-                         env_items=(("randomization", Randomization()),))
-    cases = [(CASES["time-varying"], 1, 0), (CASES["constant"], 1, 0),
-             (randomized, n_random, HELD_OUT_SEED)]
-    evaluations: dict[str, list[Evaluation]] = {}
-    for scenario, episodes, seed in cases:
-        evals = [evaluate_policy(name, scenario, episodes, seed, progress=progress)
-                 for name in paper_controllers()]
-        evals += [evaluate_policy("residual-ppo", scenario, episodes, seed, model_path=path, label=label,
-                                  progress=progress) for label, path in agents.items()]
-        evaluations[scenario.name] = evals
-    with atomic_directory(out) as tmp:
-        (tmp / "figures").mkdir()
-        training = _learning_curves(runs, tmp / "figures" / "learning_curves.png")
-        _figures(evaluations, tmp / "figures", next(iter(agents)))
-        rows = [r for evals in evaluations.values() for e in evals for r in e.rows]
+def verdict_figure(stats: Mapping[str, Mapping[str, tuple[Interval, str]]], path: Path,
+                   n_episodes: int) -> None:
+    """IQM (agents) or mean (peers) of the randomized scores with their intervals, one panel per metric."""
+    from ffsm_lab import plots
+
+    fig, axes = plots.new_figure(1, len(HEADLINE), figsize=(10.0, 4.2), sharex=False)
+    for ax, metric in zip(axes[0], HEADLINE, strict=True):
+        entries = stats[metric]
+        for k, (iv, kind) in enumerate(entries.values()):
+            low, high = (iv.low, iv.high) if not math.isnan(iv.low) else (iv.value, iv.value)
+            ax.errorbar([k], [iv.value], yerr=[[iv.value - low], [high - iv.value]], fmt="o" if kind == "peer"
+                        else "s", capsize=5, color=f"C{k}")
+        ax.axhline(1.0, color="black", linewidth=0.8, linestyle="--")
+        ax.set_xticks(range(len(entries)), list(entries), rotation=20, fontsize=8)
+        ax.set_ylabel(f"summed {metric} / TD-LnSMC's [-]")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+    fig.suptitle(f"{n_episodes} held-out randomized episodes: peers' mean (o) and agents' IQM over seeds "
+                 "(s), "
+                 "95 % intervals; dashed: TD-LnSMC", fontsize=10)
+    plots.save(fig, path)
+
+
+def training_table(runs: Sequence[Run]) -> str:
+    """Agent steps, wall time and throughput per seed, from each run's ``train_time.json``."""
+    body = []
+    for run in runs:
+        timing = json.loads((run.path / "train_time.json").read_text())
+        best = json.loads((run.model / "config.json").read_text()).get("num_timesteps", "?")
+        body.append([run.label, f"{timing['timesteps']:,}", f"{timing['seconds']:.0f}",
+                     f"{timing['steps_per_second']:,.0f}",
+                     f"{best:,}" if isinstance(best, int) else str(best),
+                     timing.get("note", "")])
+    header = ["run", "agent steps", "wall time [s]", "agent steps/s", "best model at step", "note"]
+    return markdown_table(header, body, numeric=False)
+
+
+def run_report(paths: Sequence[str | Path], out_dir: str | Path, episodes: Mapping[str, int] | None = None,
+               plots: bool = True, progress: bool | None = None, duration: float | None = None,
+               command: str = "") -> Path:
+    """Evaluate every run and the peers; write ``README.md``, ``metrics.csv``, figures and ``verdict.md``.
+
+    Args:
+        paths: training run directories, or directories holding them.
+        out_dir: the report directory (``reports/residual`` in the repository).
+        episodes: episodes per case (default :data:`EPISODES`).
+        plots: write the figures.
+        progress: progress bars on stderr (``None``: if a tty).
+        duration: episode length [s] (``None``: 20 s; shorter for tests).
+        command: the command line shown in the README.
+    """
+    runs = find_runs(paths)
+    counts = {**EPISODES, **dict(episodes or {})}
+    peer_list = peers()
+    if peer_list[0].label != REFERENCE:
+        raise AssertionError(f"the first peer must be the reference {REFERENCE!r}")
+    others = [p.label for p in peer_list[1:]]
+    results = evaluate_all(runs, counts, peer_list, progress, duration)
+    agents = {a: [r.label for r in runs if r.agent == a] for a in dict.fromkeys(r.agent for r in runs)}
+    randomized = results["randomized"]
+    verdict: dict[str, dict[str, tuple[Interval, str]]] = {m: {} for m in HEADLINE}
+    for metric in HEADLINE:
+        for peer in others:
+            verdict[metric][peer] = (peer_interval(randomized, peer, metric), "peer")
+        for agent, labels in agents.items():
+            verdict[metric][agent] = (agent_stat(randomized, labels, metric, others).iqm, "agent")
+    with atomic_directory(out_dir) as tmp:
+        rows = [r for evs in results.values() for ev in evs.values() for r in ev.rows]
         write_metrics_csv(tmp / "metrics.csv", rows)
-        (tmp / "README.md").write_text(_report(evaluations, list(agents), training, n_random))
-    return out
-
-
-def _figures(evaluations: dict[str, list[Evaluation]], directory: Path, agent: str) -> None:
-    from ffsm_lab.plots import plot_joints
-
-    for case in ("time-varying", "constant"):
-        evals = {e.policy: e for e in evaluations[case]}
-        traj = {p: evals[p].result.trajectories[0] for p in ("tdlnsmc", agent)}
-        onset = evals["tdlnsmc"].result.onset
-        plot_joints(traj, "errors", directory / f"{case}_errors.png", onset,
-                    title=f"{case}: tracking error, TD-LnSMC and {agent}")
-        plot_joints(traj, "errors", directory / f"{case}_errors_zoom.png", onset, xlim=(5.0, 20.0),
-                    title=f"{case}: tracking error after the transient (5-20 s)")
-        plot_joints(traj, "torques", directory / f"{case}_torques.png", onset,
-                    title=f"{case}: applied torque, TD-LnSMC and {agent}")
-
-
-def _report(evaluations: dict[str, list[Evaluation]], agents: list[str], training: list[dict[str, Any]],
-            n_random: int) -> str:
-    lines = ["# The PPO residual agent against the sliding-mode controllers", "",
-             "Generated by `python -m ffsm_lab.residual_report "
-             + " ".join(f"runs/{t['run']}" for t in training)
-             + " --out reports/residual` (do not edit by hand). The agent adds a learned torque (at most "
-             "50 N m per joint, held 10 ms) to TD-LnSMC's; it was trained on randomized disturbances and "
-             "model mismatch (`ffsm_gym.randomization.Randomization`) and is evaluated here on the paper's "
-             "nominal cases and on held-out randomized episodes. Metrics are true integrals "
-             "(ISE rad^2 s, IAE rad s, IATE rad s^2) of the true error; lower is better.", "",
-             "## Training", "",
-             "| run | seed | agent steps | wall time [s] | agent steps/s | best model at step |",
-             "|---|---|---|---|---|---|"]
-    lines += [f"| {t['run']} | {t['seed']} | {t['timesteps']:,} | {t['seconds']:.0f} | "
-              f"{t['steps_per_second']:,.0f} | {t['best_at']:,} |" for t in training]
-    lines += ["", "Wall times on this 2-core machine, runs partly sharing the cores; the best model is "
-              "the one with the highest return on the nominal case during training.", "",
-              "![learning curves](figures/learning_curves.png)", "",
-              "The first evaluation is after one update (about TD-LnSMC: zero initial residual):", "",
-              *_curve_lines(training), ""]
-    lines += _findings(evaluations, agents)
-    lines += ["What was tried (seed 0, 1.5 M steps each, documented in `agents/residual.py`): an "
-              "unweighted reward (the initial transient dominated, no gain on the base), the base attitude's "
-              "error weighted 5x (q0's IATE stayed 5 % above TD-LnSMC's), 14x (barely learned) and 10x "
-              "(the shipped setting); a learning rate of 1e-4 instead of 3e-4 (seeds 1 and 2 did not "
-              "improve within 0.65 M steps). Seeds 1 and 2 were stopped at 1 M steps and resumed to 3 M "
-              "(from checkpoints that predate exact resume, so their environments restarted).", ""]
-    titles = {"time-varying": "Nominal time-varying case (the paper's)", "constant": "Constant case",
-              "randomized": f"{n_random} held-out randomized episodes (mean over episodes)"}
-    for case, evals in evaluations.items():
-        rows = [r for e in evals for r in e.rows]
-        lines += [f"## {titles[case]}", "",
-                  "Goal: beat TD-LnSMC on IAE and IATE for every joint without worse ISE.", "",
-                  *_goal_lines(rows, agents), "",
-                  format_table(rows, "integral", "full", markdown=True), ""]
-        if case == "randomized":
-            lines += ["Mean +/- standard deviation over the episodes:", "",
-                      _spread_table(rows, [e.policy for e in evals]), ""]
+        figures = []
+        if plots:
+            (tmp / "figures").mkdir()
+            curves = learning_curves(runs, tmp / "figures" / "learning_curves.png")
+            verdict_figure(verdict, tmp / "figures" / "verdict.png", counts["randomized"])
+            figures = ["figures/learning_curves.png", "figures/verdict.png"]
         else:
-            lines += [f"![errors](figures/{case}_errors.png)", "",
-                      f"![errors, zoom](figures/{case}_errors_zoom.png)", "",
-                      f"![torques](figures/{case}_torques.png)", ""]
-    return "\n".join(lines) + "\n"
+            curves = {}
+        (tmp / "verdict.md").write_text(verdict_table(verdict, agents, counts["randomized"]) + "\n")
+        (tmp / "README.md").write_text(_readme(results, runs, agents, others, verdict, curves, figures,
+                                               counts, command))
+    return Path(out_dir)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: the run directories, ``--out``, ``--episodes``."""
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("runs", nargs="+", type=Path, help="training run directories (train.py output)")
-    p.add_argument("--out", type=Path, default=Path("reports/residual"), help="report directory")
-    p.add_argument("--episodes", type=int, default=20, help="held-out randomized episodes (>= 1)")
-    a = p.parse_args(argv)
-    if a.episodes < 1:
-        p.error(f"--episodes must be positive, got {a.episodes}")
-    for run in a.runs:
-        if not (run / "best" / "config.json").is_file() or not (run / "train_time.json").is_file():
-            p.error(f"{run} is not a finished training run (needs best/ and train_time.json)")
-    print(run_comparison(a.runs, a.out, a.episodes, progress=sys.stderr.isatty()))
-    return 0
+def verdict_table(verdict: Mapping[str, Mapping[str, tuple[Interval, str]]],
+                  agents: Mapping[str, Sequence[str]], n_episodes: int) -> str:
+    """The verdict at a glance: every policy, IQM (agents) or mean (peers) with 95 % intervals."""
+    body = [["tdlnsmc (the paper's TD-LnSMC)", "1", "1", "reference"]]
+    for label in verdict[HEADLINE[0]]:
+        kind = verdict[HEADLINE[0]][label][1]
+        what = f"IQM over {len(agents[label])} seeds" if kind == "agent" else "mean over episodes"
+        body.append([label, *(verdict[m][label][0].text(3) for m in HEADLINE), what])
+    return (f"Summed IAE and IATE relative to TD-LnSMC on {n_episodes} held-out randomized episodes "
+            "(lower is "
+            "better; 95 % bootstrap intervals):\n\n"
+            + markdown_table(["policy", "IAE / TD-LnSMC", "IATE / TD-LnSMC", "statistic"], body,
+                             numeric=False))
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def _readme(results: Mapping[str, Mapping[str, Evaluation]], runs: Sequence[Run],
+            agents: Mapping[str, Sequence[str]], others: Sequence[str],
+            verdict: Mapping[str, Mapping[str, tuple[Interval, str]]], curves: Mapping[str, Any],
+            figures: Sequence[str], counts: Mapping[str, int], command: str) -> str:
+    goals = goal_rows(results, runs)
+    lines = ["# Does a learned residual earn its place?", "",
+             f"Generated by `{command or 'python evaluate.py --report residual'}` "
+             "(`ffsm_lab/residual_report.py`; do not edit by hand). Scores are summed-over-joints metrics "
+             "of one episode divided by TD-LnSMC's on the same episode (true integrals of the true error; "
+             "lower is better). Agents: each seed's model selected on 4 validation episodes (seeds from "
+             "700000); every evaluation seed is disjoint from training (from 0), tuning (from 500000) and "
+             "validation.", "", "## The verdict", "",
+             verdict_table(verdict, agents, counts["randomized"]), ""]
+    lines += [f"![{Path(f).stem}]({f})" for f in figures if f.endswith("verdict.png")] + [""]
+    lines += ["## Goals, seed by seed (generated)", ""]
+    for agent in agents:
+        mine = [g for g in goals if g.label.startswith(agent + " ")]
+        if not mine:
+            continue
+        passed = sum(g.passed for g in mine)
+        lines.append(f"- **{agent}**: {passed} of {len(mine)} seeds meet every goal.")
+        lines += [f"  - {g.label}: " + ("meets every goal" if g.passed else "misses " + "; ".join(g.misses))
+                  for g in mine]
+    lines += ["", "## Statistics per case", ""]
+    for name, evs in results.items():
+        lines += [f"### {case(name).label} ({counts[name]} episode(s))", ""]
+        header = ["policy", *(f"{m} (IQM or mean) [95 % CI]" for m in CASE_METRICS),
+                  *(f"P(IATE better than {p})" for p in [REFERENCE, *others])]
+        body = []
+        for peer in others:
+            body.append([peer, *(peer_interval(evs, peer, m).text(3) for m in CASE_METRICS),
+                         *("-" for _ in range(len(others) + 1))])
+        for agent, labels in agents.items():
+            stats = {m: agent_stat(evs, labels, m, [REFERENCE, *others]) for m in CASE_METRICS}
+            body.append([f"{agent} ({len(labels)} seeds)", *(stats[m].iqm.text(3) for m in stats),
+                         *(stats["IATE"].improvement[p].text(2) for p in [REFERENCE, *others])])
+        lines += [markdown_table(header, body, numeric=False), "",
+                  "P(better than ...): rliable's probability that a seed's IATE score is lower than the "
+                  "peer's, over the episodes, with its 95 % interval.", ""]
+    lines += ["## Training", "", training_table(runs), ""]
+    lines += [f"![{Path(f).stem}]({f})" for f in figures if f.endswith("learning_curves.png")] + [""]
+    for agent, info in curves.items():
+        lines.append(f"- {agent}: validation return {info['final']:.0f} at {info['steps']:,} steps "
+                     "(best mean "
+                     f"{info['best']:.0f}; 0 = the base controller alone).")
+    lines += ["", "## Files", "", "- `metrics.csv`: every metric row of every evaluation above.",
+              "- `verdict.md`: the verdict table (also in the repository's README).",
+              "- `figures/`: the figures above.", ""]
+    return "\n".join(lines)

@@ -3,14 +3,15 @@
 Over **episodes** of one policy (:func:`mean_ci`): the mean with a percentile bootstrap interval
 (resampling the episodes, ``resamples`` times, seeded). Over **training seeds** of a learned policy
 (:func:`seed_aggregate`, :func:`improvement_probability`): the interquartile mean (IQM) with stratified
-bootstrap intervals and the probability of improvement, from rliable (Agarwal et al., *Deep RL at the
-Edge of the Statistical Precipice*, NeurIPS 2021), the ``stats`` extra.
+bootstrap intervals and the probability of improvement, as rliable defines them (Agarwal et al., *Deep
+RL at the Edge of the Statistical Precipice*, NeurIPS 2021; the ``stats`` extra): rliable's point
+estimates, with its stratified bootstrap vectorized here.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Final, NamedTuple
+from typing import Any, Final, NamedTuple
 
 import numpy as np
 
@@ -46,17 +47,60 @@ def mean_ci(values: Sequence[float], confidence: float = CONFIDENCE, resamples: 
     return Interval(float(x.mean()), float(lo), float(hi))
 
 
-def _rliable() -> tuple[object, object]:
+def _rliable_metrics() -> Any:
     try:
-        from rliable import library, metrics
+        from rliable import metrics
     except ImportError as exc:
         raise ImportError("statistics across seeds need rliable: pip install 'ffsm-gym[stats]'") from exc
-    return library, metrics
+    return metrics
+
+
+def _scores_matrix(name: str, x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 2 or x.shape[0] < 1 or x.shape[1] < 1:
+        raise ValueError(f"{name} must be a (seeds, tasks) array, got shape {x.shape}")
+    return x
+
+
+def _stratified_resamples(x: np.ndarray, rng: np.random.Generator, resamples: int) -> np.ndarray:
+    """``(resamples, seeds, tasks)``: each task's seeds drawn with replacement, independently per task."""
+    m, t = x.shape
+    rows = rng.integers(0, m, (resamples, m, t))
+    return x[rows, np.arange(t)]
+
+
+def _iqm(x: np.ndarray) -> np.ndarray:
+    """The IQM of each ``x[r]`` over all its entries: the mean of the middle half.
+
+    As ``scipy.stats.trim_mean`` with 25 % and rliable's ``aggregate_iqm``.
+    """
+    flat = np.sort(x.reshape(x.shape[0], -1), axis=1)
+    cut = int(0.25 * flat.shape[1])
+    return flat[:, cut:flat.shape[1] - cut].mean(axis=1)
+
+
+def _improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The probability of improvement of each ``x[r]`` over ``y[r]``, as rliable defines it.
+
+    Per task the Mann-Whitney ``U / (m n)`` (ties count half), averaged over the tasks.
+    """
+    greater = (x[:, :, None, :] > y[:, None, :, :]).mean(axis=(1, 2))
+    ties = (x[:, :, None, :] == y[:, None, :, :]).mean(axis=(1, 2))
+    return (greater + 0.5 * ties).mean(axis=1)
+
+
+def _percentile(point: float, boot: np.ndarray, confidence: float) -> Interval:
+    lo, hi = np.quantile(boot, [(1 - confidence) / 2, (1 + confidence) / 2])
+    return Interval(float(point), float(lo), float(hi))
 
 
 def seed_aggregate(scores: Mapping[str, np.ndarray], confidence: float = CONFIDENCE,
                    resamples: int = RESAMPLES, seed: int = 0) -> dict[str, Interval]:
-    """The IQM over seeds of each policy's scores, with stratified bootstrap intervals (rliable).
+    """The IQM over seeds of each policy's scores, with stratified bootstrap intervals.
+
+    The point estimate is rliable's ``aggregate_iqm``; the interval is the percentile interval of
+    rliable's stratified bootstrap (each task's seeds resampled with replacement), vectorized here
+    (rliable's own loop takes seconds per interval; ``tests/test_stats.py`` checks the two agree).
 
     Args:
         scores: policy -> array ``(seeds, tasks)``: one score per training seed and task (a task is an
@@ -64,27 +108,38 @@ def seed_aggregate(scores: Mapping[str, np.ndarray], confidence: float = CONFIDE
         confidence: the intervals' level.
         resamples: bootstrap resamples.
         seed: seed of the bootstrap.
+
+    Raises:
+        ValueError: if an array is not ``(seeds, tasks)``.
+        ImportError: without rliable (the ``stats`` extra).
     """
-    library, metrics = _rliable()
-    np.random.seed(seed)  # rliable draws from numpy's global generator
-    point, intervals = library.get_interval_estimates(  # type: ignore[attr-defined]
-        {k: np.asarray(v, dtype=float) for k, v in scores.items()},
-        lambda x: np.array([metrics.aggregate_iqm(x)]),  # type: ignore[attr-defined]
-        reps=resamples, confidence_interval_size=confidence)
-    return {k: Interval(float(point[k][0]), float(intervals[k][0, 0]), float(intervals[k][1, 0]))
-            for k in scores}
+    metrics = _rliable_metrics()
+    rng = np.random.default_rng(seed)
+    out = {}
+    for name, x in scores.items():
+        x = _scores_matrix(f"scores[{name!r}]", x)
+        boot = _iqm(_stratified_resamples(x, rng, resamples))
+        out[name] = _percentile(metrics.aggregate_iqm(x), boot, confidence)
+    return out
 
 
 def improvement_probability(better: np.ndarray, worse: np.ndarray, confidence: float = CONFIDENCE,
                             resamples: int = RESAMPLES, seed: int = 0) -> Interval:
-    """P(a seed of ``better`` scores higher than a seed of ``worse``) with its interval (rliable).
+    """P(a seed of ``better`` scores higher than a seed of ``worse``) with its interval.
 
-    Both arrays are ``(seeds, tasks)`` with higher = better (negate errors before calling).
+    The point estimate is rliable's ``probability_of_improvement`` (per task the Mann-Whitney
+    ``U / (m n)``, averaged over tasks); the interval is the percentile interval of the stratified
+    bootstrap of both arrays, vectorized as in :func:`seed_aggregate`. Both arrays are
+    ``(seeds, tasks)`` with the same tasks and higher = better (negate errors before calling).
+
+    Raises:
+        ValueError: if an array is not ``(seeds, tasks)`` or the task counts differ.
+        ImportError: without rliable (the ``stats`` extra).
     """
-    library, metrics = _rliable()
-    np.random.seed(seed)
-    point, intervals = library.get_interval_estimates(  # type: ignore[attr-defined]
-        {"pair": [np.asarray(better, dtype=float), np.asarray(worse, dtype=float)]},
-        metrics.probability_of_improvement,  # type: ignore[attr-defined]
-        reps=resamples, confidence_interval_size=confidence)
-    return Interval(float(point["pair"]), float(intervals["pair"][0]), float(intervals["pair"][1]))
+    metrics = _rliable_metrics()
+    x, y = _scores_matrix("better", better), _scores_matrix("worse", worse)
+    if x.shape[1] != y.shape[1]:
+        raise ValueError(f"better and worse must have the same tasks, got {x.shape[1]} and {y.shape[1]}")
+    rng = np.random.default_rng(seed)
+    boot = _improvement(_stratified_resamples(x, rng, resamples), _stratified_resamples(y, rng, resamples))
+    return _percentile(metrics.probability_of_improvement(x, y), boot, confidence)

@@ -1,4 +1,8 @@
-"""The residual agent: interface equivalences, a tiny training run, loading, bad configuration."""
+"""Tests of the residual agent.
+
+Its torque, its reward, its observation's estimate, the interfaces' agreement, training, resume,
+loading, the shipped models, bad configuration.
+"""
 
 import json
 from pathlib import Path
@@ -13,7 +17,9 @@ import torch  # noqa: E402
 
 import ffsm_gym  # noqa: E402, F401
 from agents import ResidualConfig, ResidualTrackEnv, load_policy, shipped_model  # noqa: E402
-from agents.training import TrainSettings, train  # noqa: E402
+from agents.core import REWARD_TERMS, ResidualCore  # noqa: E402
+from agents.env import residual_setup  # noqa: E402
+from agents.training import TrainSettings, load_hyperparams, train  # noqa: E402
 from agents.vec_env import ResidualVecEnv  # noqa: E402
 from baselines import make_controller  # noqa: E402
 
@@ -24,9 +30,10 @@ TINY_HP = ("FFSMResidual-v0:\n  n_envs: 2\n  n_timesteps: {steps}\n  policy: Mlp
            "  env_kwargs:\n    period: 10\n    residual_limit: 50.0\n    randomize: true\n")
 
 
-def tdlnsmc_trajectory(seed=0, every=10):
-    env = gym.make("FFSMTrack-v0", duration=DURATION)
-    ctrl = make_controller("tdlnsmc", env)
+def base_trajectory(name="tdlnsmc", seed=0, every=10, **env_kwargs):
+    """The true angles every ``every`` steps of the base controller alone (the reference of equality)."""
+    env = gym.make("FFSMTrack-v0", duration=DURATION, **env_kwargs)
+    ctrl = make_controller(name, env)
     obs, _ = env.reset(seed=seed)
     qs = []
     for k in range(round(DURATION / env.unwrapped.dt)):
@@ -37,35 +44,171 @@ def tdlnsmc_trajectory(seed=0, every=10):
     return np.array(qs)
 
 
-def test_zero_residual_reproduces_tdlnsmc_exactly():
-    env = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION))
+@pytest.mark.parametrize("base", ["tdlnsmc", "tdlnsmc-tde"])
+def test_zero_residual_is_the_base_controller_exactly(base):
+    env = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION), ResidualConfig(base=base))
     env.reset(seed=0)
-    qs, done = [], False
+    qs, rewards, done = [], [], False
     while not done:
-        _, _, terminated, truncated, info = env.step(np.zeros(3))
+        _, reward, terminated, truncated, info = env.step(np.zeros(3))
         qs.append(info["q"].copy())
+        rewards.append(reward)
         np.testing.assert_array_equal(info["tau_residual"], 0.0)
         done = terminated or truncated
-    np.testing.assert_array_equal(np.array(qs), tdlnsmc_trajectory())
+    np.testing.assert_array_equal(np.array(qs), base_trajectory(base))
+    assert rewards == [0.0] * len(rewards)  # the relative reward of the base controller itself
 
 
-def test_batched_training_env_matches_the_single_wrapper():
-    vec = ResidualVecEnv(3, duration=DURATION)
-    vec.seed(5)
+def test_the_residual_torque_is_held_and_added_to_the_base_command():
+    """``tau_command = tau_base + residual_limit * b`` at every physics step of a period."""
+    config = ResidualConfig(residual_limit=40.0, period=5)
+    inner = gym.make("FFSMTrack-v0", duration=DURATION, disturbance=None)
+    env = ResidualTrackEnv(inner, config)
+    env.reset(seed=1)
+    commands = []
+    real_step = inner.step
+
+    def spy(action):
+        out = real_step(action)
+        commands.append(out[4]["tau_command"].copy())
+        return out
+
+    inner.step = spy
+    b = np.array([0.5, -0.25, 0.1])
+    base = env.core.memory.base.astype(np.float64)
+    _, _, _, _, info = env.step(b)
+    assert len(commands) == config.period and info["t"] == pytest.approx(config.period * 1e-3)
+    np.testing.assert_allclose(commands[0], base[0] * 500.0 + 40.0 * b, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(info["tau_command"], info["tau_base"] + 40.0 * b, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(info["tau_residual"], 40.0 * b, rtol=0, atol=1e-12)
+
+
+def test_the_gain_action_adds_reaching_gain_through_the_mass_matrix():
+    """With ``gain_limit``: the residual is ``-M(q) (g k_reach S)``.
+
+    Here ``g = gain_limit c`` (c >= 0) or ``c``.
+    """
+    config = ResidualConfig(gain_limit=4.0)
+    env = gym.make("FFSMTrack-v0")
+    core = ResidualCore(make_controller("tdlnsmc", env), config, np.full(3, 500.0))
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(np.zeros(3))  # away from rest: a non-zero S
+    core.begin(obs[None], np.ones(1, bool))
+    c = np.array([0.5, -0.5, 0.0])
+    core.decide(obs[None], np.r_[np.zeros(3), c][None])
+    total = core.command()[0]
+    q = obs[:3].astype(float)
+    g = np.array([4.0 * 0.5, -0.5, 0.0])
+    expected = (env.unwrapped.nominal_model.mass_matrix(q)
+                @ (-g * core.controller.k_reach * core.memory.surface[0]))
+    np.testing.assert_allclose((total - core.memory.base[0]) * 500.0, expected, rtol=1e-6, atol=1e-9)
+
+
+class Plant:
+    """A scripted plant: fixed true angles, shadow angles and torques per physics step."""
+
+    def __init__(self, n_steps, seed=0):
+        rng = np.random.default_rng(seed)
+        self.q, self.q_base = rng.normal(0, 0.01, (2, n_steps, 1, 3))
+        self.tau, self.tau_base = rng.normal(0, 5, (2, n_steps, 1, 3))
+        self.k = 0
+        self.obs = np.zeros((1, 16), np.float32)
+        self.obs[0, 6:9] = 0.002  # qr
+
+    def __call__(self, total):
+        k, self.k = self.k, self.k + 1
+        return self.obs, np.zeros(1, bool), np.zeros(1, bool), {
+            "q": self.q[k], "q_base": self.q_base[k], "tau": self.tau[k], "tau_base": self.tau_base[k]}
+
+
+def test_the_reward_is_the_sum_of_its_terms_and_the_documented_integrand():
+    cfg = ResidualConfig(period=4, sq_scale=(0.1, 0.2, 0.3), abs_scale=(0.01, 0.02, 0.03), w_sq=0.7,
+                         w_abs=1.3, w_residual=0.2, w_change=0.4, w_variation=0.05)
+    env = gym.make("FFSMTrack-v0")
+    core = ResidualCore(make_controller("tdlnsmc", env), cfg, np.full(3, 500.0))
+    plant = Plant(8)
+    core.begin(plant.obs, np.ones(1, bool))
+    a1, a2 = np.array([[0.1, -0.2, 0.3]]), np.array([[-0.3, 0.0, 0.5]])
+    core.period(plant, plant.obs, a1)
+    r = core.period(plant, plant.obs, a2)
+    qr = plant.obs[0, 6:9].astype(float)
+    e, eb = plant.q[4:8, 0] - qr, plant.q_base[4:8, 0] - qr
+    sq, ab = np.array([0.1, 0.2, 0.3]) ** 2, np.array([0.01, 0.02, 0.03])
+    expected = {
+        REWARD_TERMS[0]: 0.7 * ((eb**2 - e**2) / sq).sum() / 4,
+        REWARD_TERMS[1]: 1.3 * ((np.abs(eb) - np.abs(e)) / ab).sum() / 4,
+        REWARD_TERMS[2]: -0.2 * (a2**2).sum(),
+        REWARD_TERMS[3]: -0.4 * np.abs(a2 - a1).sum(),
+        REWARD_TERMS[4]: -0.05 * (np.abs(np.diff(plant.tau[3:8, 0], axis=0)).sum()
+                                  - np.abs(np.diff(plant.tau_base[3:8, 0], axis=0)).sum()) / 4,
+    }
+    for name, value in expected.items():
+        assert r.terms[name][0] == pytest.approx(value, rel=1e-9, abs=1e-12), name
+    assert r.reward[0] == pytest.approx(sum(expected.values()), rel=1e-9)
+
+
+def test_the_observed_estimate_is_the_period_mean_of_the_time_delay_formula():
+    """The ``d`` field after a period is the period mean of the time-delay formula.
+
+    That is, the mean over the period's steps ``k = 1..K`` of
+    ``clip(c_{k-1}) tau_max - M(q_k) (qdot_k - qdot_{k-1}) / dt - C(q_k, qdot_k) qdot_k`` from the
+    measurements (an independent computation with the nominal model's methods).
+    """
+    cfg = ResidualConfig(period=5)
+    inner = gym.make("FFSMTrack-v0", duration=DURATION)
+    model = inner.unwrapped.nominal_model
+    env = ResidualTrackEnv(inner, cfg)
+    env.reset(seed=2)
+    last = {}
+    calls = []
+    real_step = inner.step
+
+    def spy(action):
+        out = real_step(action)
+        calls.append((np.asarray(action, dtype=float).copy(), out[0].astype(float)))
+        last["obs"] = out[0].astype(float)
+        return out
+
+    inner.step = spy
+    env.step(np.zeros(3))  # a first period: afterwards every sample has a previous measurement
+    before = last["obs"]
+    calls.clear()
+    obs, *_ = env.step(np.array([0.2, -0.1, 0.3]))
+    measurements = [before] + [o for _, o in calls]
+    estimates = []
+    for k in range(1, len(measurements)):
+        o_prev, o = measurements[k - 1], measurements[k]
+        applied = np.clip(calls[k - 1][0], -1, 1) * 500.0
+        acc = (o[3:6] - o_prev[3:6]) / 1e-3
+        estimates.append(applied - model.mass_matrix(o[:3]) @ acc - model.bias(o[:3], o[3:6]))
+    d_field = obs[18:21].astype(float) * cfg.estimate_scale  # e, edot, S, tau_base, a_prev, e_prev, d
+    # tolerance: the field is float32 (about 1e-7 relative of values up to ~1e3 N m)
+    np.testing.assert_allclose(d_field, np.mean(estimates, axis=0), rtol=1e-5, atol=1e-3)
+
+
+def test_the_batched_training_env_equals_the_single_wrapper_for_every_sub_env():
+    config, physics, scenarios = residual_setup(randomize=True, scenarios=("time-varying", "constant"))
+    vec = ResidualVecEnv(4, config, scenarios=scenarios, fixed_seeds=[5, 6, 7, 8], duration=DURATION,
+                         **physics)
     obs_v = vec.reset()
     rng = np.random.default_rng(0)
-    actions = rng.uniform(-1, 1, (30, 3, 3)).astype(np.float32)
-    single = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION))
-    obs_s, _ = single.reset(seed=6)
-    np.testing.assert_array_equal(obs_v[1], obs_s)
-    for k in range(29):
-        obs_v, rew_v, done_v, _ = vec.step(actions[k])
-        obs_s, rew_s, *_ = single.step(actions[k, 1])
-        np.testing.assert_allclose(obs_v[1], obs_s, rtol=1e-6, atol=1e-6)
-        assert rew_v[1] == pytest.approx(rew_s, rel=1e-6)
-    obs_v, rew_v, done_v, infos = vec.step(actions[29])
-    assert done_v.all() and infos[1]["TimeLimit.truncated"]
-    assert "terminal_observation" in infos[1]
+    actions = rng.uniform(-1, 1, (30, 4, 3)).astype(np.float32)
+    singles = []
+    for i in range(4):
+        env = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION, scenario=scenarios[i % 2],
+                                        **physics), config)
+        singles.append((env, env.reset(seed=5 + i)[0]))
+    for i, (_, obs_s) in enumerate(singles):
+        np.testing.assert_array_equal(obs_v[i], obs_s)
+    for k in range(30):
+        obs_v, rew_v, done_v, infos = vec.step(actions[k])
+        for i, (env, _) in enumerate(singles):
+            obs_s, rew_s, term, trunc, _ = env.step(actions[k, i])
+            if not done_v[i]:
+                np.testing.assert_array_equal(obs_v[i], obs_s)
+            assert rew_v[i] == np.float32(rew_s)
+            assert done_v[i] == (term or trunc)
+    assert done_v.all() and infos[1]["TimeLimit.truncated"] and "terminal_observation" in infos[1]
 
 
 @pytest.fixture(scope="module")
@@ -82,6 +225,21 @@ def _parameters(agent_dir):
     from stable_baselines3 import PPO
 
     return PPO.load(agent_dir / "model.zip", device="cpu").policy.state_dict()
+
+
+def test_a_tiny_training_run_saves_its_record_and_learns(tiny_run):
+    final = json.loads((tiny_run / "final" / "config.json").read_text())
+    assert final["seed"] == 3 and final["residual"]["period"] == 10 and final["env_id"] == "FFSMResidual-v0"
+    assert final["num_timesteps"] == 256 and final["validation"]["first_seed"] == 700_000
+    best = json.loads((tiny_run / "best" / "config.json").read_text())
+    assert best["num_timesteps"] in (128, 256)  # an evaluation every 128 steps picked it
+    curve = np.load(tiny_run / "eval" / "evaluations.npz")
+    assert list(curve["timesteps"]) == [128, 256] and curve["results"].shape == (2, 4)
+    assert np.isfinite(curve["results"]).all()
+    timing = json.loads((tiny_run / "train_time.json").read_text())
+    assert timing["timesteps"] == 256 and timing["seconds"] > 0
+    # training moved the zero-initialized action head: the agent is no longer the base controller
+    assert torch.abs(_parameters(tiny_run / "final")["action_net.weight"]).max() > 0
 
 
 def test_resume_from_a_checkpoint_equals_the_uninterrupted_run(tmp_path):
@@ -107,22 +265,8 @@ def test_resume_from_a_checkpoint_equals_the_uninterrupted_run(tmp_path):
     assert any(not torch.equal(start[k], a[k]) for k in a)  # training did move them
 
 
-def test_tiny_training_run_saves_and_reloads(tiny_run):
-    for sub in ("final", "best"):
-        config = json.loads((tiny_run / sub / "config.json").read_text())
-        assert config["seed"] == 3 and config["residual"]["period"] == 10
-    assert config["num_timesteps"] >= 0
-    assert (tiny_run / "eval" / "evaluations.npz").is_file()
-    assert json.loads((tiny_run / "train_time.json").read_text())["timesteps"] == 256
-    env = gym.make("FFSMTrack-v0", duration=DURATION)
-    policy = load_policy(env, tiny_run / "final")
-    obs, _ = env.reset(seed=0)
-    action, state = policy.predict(obs, episode_start=np.array([True]))
-    assert action.shape == (3,) and state is None
-
-
 def test_policy_on_the_plain_env_equals_the_training_interface(tiny_run):
-    """ResidualPolicy (1 ms, for evaluation) and ResidualTrackEnv + model (training) agree."""
+    """ResidualPolicy (1 ms, for evaluation) and ResidualTrackEnv + model (training) agree to the bit."""
     env = gym.make("FFSMTrack-v0", duration=DURATION)
     policy = load_policy(env, tiny_run / "final")
     with torch.no_grad():  # make the residual clearly non-zero
@@ -134,7 +278,7 @@ def test_policy_on_the_plain_env_equals_the_training_interface(tiny_run):
         obs, _, _, _, info = env.step(action)
         if k % 10 == 9:
             q_policy.append(info["q"].copy())
-    wrapped = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION))
+    wrapped = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION), policy.config)
     agent_obs, _ = wrapped.reset(seed=0)
     q_train, done = [], False
     while not done:
@@ -143,19 +287,36 @@ def test_policy_on_the_plain_env_equals_the_training_interface(tiny_run):
         q_train.append(info["q"].copy())
         done = terminated or truncated
     np.testing.assert_array_equal(np.array(q_policy), np.array(q_train))
-    assert np.abs(np.array(q_train) - tdlnsmc_trajectory()).max() > 1e-4  # the residual acted
+    assert np.abs(np.array(q_train) - base_trajectory()).max() > 1e-4  # the residual acted
 
 
-def test_shipped_model_loads_and_runs_an_episode():
-    assert shipped_model().is_dir()
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["residual-ppo", "residual-ppo-tde"])
+def test_a_shipped_model_tracks_better_than_its_base_after_the_disturbance_onset(name):
+    """The shipped agents improve on their base controller in the paper's case (10-20 s).
+
+    A model with random or zero weights does not (zero: equal; random: worse).
+    """
+    from ffsm_lab.evaluate import evaluate_policy
+    from ffsm_lab.registry import CASES
+
+    base = "tdlnsmc-tde" if name.endswith("tde") else "tdlnsmc"
+    iae = {}
+    for policy in (name, base):
+        rows = evaluate_policy(policy, CASES["time-varying"], 1, progress=False).rows
+        iae[policy] = sum(r.value for r in rows if r.metric == "IAE" and r.window == "post"
+                          and r.convention == "integral")
+    assert iae[name] < iae[base]
+
+
+def test_the_shipped_models_load_through_the_package():
     env = gym.make("FFSMTrack-v0", duration=DURATION)
-    policy = load_policy(env)
-    obs, _ = env.reset(seed=0)
-    for k in range(300):
-        action, _ = policy.predict(obs, episode_start=np.array([k == 0]))
-        obs, _, terminated, truncated, info = env.step(action)
-        assert not terminated
-    assert truncated
+    for model in ("residual_ppo", "residual_ppo_tde"):
+        policy = load_policy(env, shipped_model(model))
+        obs, _ = env.reset(seed=0)
+        action, state = policy.predict(obs, episode_start=np.array([True]))
+        assert action.shape == (3,) and state is None and np.isfinite(action).all()
+    assert load_policy(env).config == load_policy(env, shipped_model("residual_ppo")).config
 
 
 def test_corrupted_model_file_names_the_file(tiny_run, tmp_path):
@@ -176,6 +337,22 @@ def test_corrupted_model_file_names_the_file(tiny_run, tmp_path):
         load_policy(gym.make("FFSMTrack-v0"), tmp_path / "nowhere")
 
 
+def test_a_model_of_another_interface_version_is_refused_by_name(tiny_run, tmp_path):
+    """A config whose interface observes more than the model is refused.
+
+    A gain action widens ``a_prev`` to 2 n: 8 n + 2 n + 2 (n - 1) = 34 entries instead of 31.
+    """
+    import shutil
+
+    other = tmp_path / "other"
+    shutil.copytree(tiny_run / "final", other)
+    config = json.loads((other / "config.json").read_text())
+    config["residual"]["gain_limit"] = 1.0
+    (other / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match="observes 31 entries but this version's agent interface gives 34"):
+        load_policy(gym.make("FFSMTrack-v0"), other)
+
+
 @pytest.mark.parametrize(
     ("make", "field"),
     [
@@ -183,8 +360,12 @@ def test_corrupted_model_file_names_the_file(tiny_run, tmp_path):
         (lambda: ResidualConfig(period=0), "period"),
         (lambda: ResidualConfig(residual_limit=-1.0), "residual_limit"),
         (lambda: ResidualConfig(w_sq=-1.0), "w_sq"),
+        (lambda: ResidualConfig(gain_limit=-1.0), "gain_limit"),
+        (lambda: ResidualConfig(relative="yes"), "relative"),
         (lambda: ResidualConfig.from_seconds(0.0105, 0.001), "whole number"),
         (lambda: ResidualTrackEnv(gym.make("Pendulum-v1")), "FFSMTrack"),
+        (lambda: residual_setup(windiness=3), "windiness"),
+        (lambda: residual_setup(base="pid"), "pid"),
     ],
 )
 def test_bad_configuration_raises(make, field):
@@ -192,13 +373,13 @@ def test_bad_configuration_raises(make, field):
         make()
 
 
-def test_bad_hyperparameter_file(tmp_path):
-    from agents.training import load_hyperparams
-
+def test_bad_hyperparameter_file_names_the_key_and_the_file(tmp_path):
     hp = tmp_path / "ppo.yml"
     hp.write_text("FFSMResidual-v0:\n  n_step: 64\n")
     with pytest.raises(ValueError, match="n_step"):
         load_hyperparams(hp)
     with pytest.raises(FileNotFoundError, match="missing.yml"):
         load_hyperparams(tmp_path / "missing.yml")
-    assert Path(hp).exists()
+    with pytest.raises(ValueError, match="FFSMResidualTDE-v0"):
+        load_hyperparams(hp, "FFSMResidualTDE-v0")
+    assert Path(hp).read_text().startswith("FFSMResidual-v0")

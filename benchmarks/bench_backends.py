@@ -1,0 +1,72 @@
+"""Backend benchmark: wall time of ``--sweep quick`` and of a 2-seed training, serial vs local vs Ray.
+
+Measured in one run, each backend once per workload (the workloads are minutes long: medians of
+repeats would take an hour), on fresh output directories so that nothing is resumed. The sweep is
+``evaluate.py --sweep quick`` (every registered policy, 2 values per axis, 1 episode per point, 20 s
+episodes); the training is two seeds of ``train.py`` at ``--timesteps`` agent steps each with the
+default hyperparameters. Ray's figure includes starting its local instance (printed separately).
+
+Run it on an otherwise idle machine: ``python benchmarks/bench_backends.py [--timesteps N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from agents.training import TrainSettings
+from ffsm_lab.backends import Backend
+from ffsm_lab.sweep.run import run_sweep
+from ffsm_lab.sweep.spec import get_sweep
+from ffsm_lab.trainer import train_seeds
+
+
+def sweep_seconds(backend: Backend, out: Path) -> float:
+    start = time.perf_counter()
+    run_sweep(get_sweep("quick"), out, log=None, plots=False, backend=backend)
+    return time.perf_counter() - start
+
+
+def training_seconds(backend: Backend, out: Path, timesteps: int) -> float:
+    start = time.perf_counter()
+    train_seeds(TrainSettings(out=out, timesteps=timesteps, eval_freq=10**9, checkpoint_freq=10**9,
+                              progress_bar=False), [0, 1], backend)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--timesteps", type=int, default=100_000, help="agent steps per seed (default 1e5)")
+    parser.add_argument("--workers", type=int, default=os.cpu_count(),
+                        help="local/ray workers (default: CPUs)")
+    args = parser.parse_args()
+    import ray
+
+    start = time.perf_counter()
+    ray.init(num_cpus=args.workers, include_dashboard=False, log_to_driver=False)
+    ray_start = time.perf_counter() - start
+    tmp = Path(tempfile.mkdtemp(prefix="bench_backends_"))
+    rows = []
+    try:
+        for kind in ("serial", "local", "ray"):
+            backend = Backend(kind, args.workers)
+            rows.append((kind, sweep_seconds(backend, tmp / f"sweep_{kind}"),
+                         training_seconds(backend, tmp / f"train_{kind}", args.timesteps)))
+    finally:
+        ray.shutdown()
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(f"{os.cpu_count()} CPUs, {args.workers} workers; Ray's local instance started in {ray_start:.1f} s "
+          "(not counted below)")
+    print(f"{'backend':<8} {'sweep quick [s]':>16} {'speedup':>8} "
+          f"{f'2 seeds x {args.timesteps} steps [s]':>26} {'speedup':>8}")
+    serial = rows[0]
+    for kind, sweep, train in rows:
+        print(f"{kind:<8} {sweep:>16.1f} {serial[1] / sweep:>8.2f} {train:>26.1f} {serial[2] / train:>8.2f}")
+
+
+if __name__ == "__main__":
+    main()

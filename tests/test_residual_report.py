@@ -1,0 +1,170 @@
+"""The residual report: scores, statistics, goals, run discovery and a tiny end-to-end report.
+
+Scores and statistics against independent formulas, goals against planted misses, and one report
+from two real training runs.
+"""
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rliable")
+
+from ffsm_gym.metrics import MetricRow  # noqa: E402
+from ffsm_lab import residual_report as rr  # noqa: E402
+from ffsm_lab.evaluate import Evaluation  # noqa: E402
+
+JOINTS = ("q0", "q1", "q2")
+METRICS = ("ISE", "IAE", "IATE", "torque_tv")
+
+
+def fake_eval(label, values, case="randomized"):
+    """An evaluation whose episode j has ``values[metric][j]`` on every joint (torque_tv: once)."""
+    rows = []
+    for metric, per_episode in values.items():
+        for j, v in enumerate(per_episode):
+            joints = ("all",) if metric == "torque_tv" else JOINTS
+            convention = "-" if metric == "torque_tv" else "integral"
+            rows += [MetricRow(joint, metric, convention, "full", float(v), "", episode=j, seed=j)
+                     for joint in joints]
+    return Evaluation(label, case, SimpleNamespace(rows=rows))
+
+
+def uniform(label, factor, n=6):
+    """Every metric of every episode ``factor`` times the reference's (which is ``1 + j``)."""
+    return fake_eval(label, {m: [factor * (1 + j) for j in range(n)] for m in METRICS})
+
+
+def test_scores_are_per_episode_ratios_of_the_summed_metric():
+    ref = fake_eval("tdlnsmc", {"IAE": [1.0, 2.0, 4.0]})
+    mine = fake_eval("a", {"IAE": [0.5, 3.0, 4.0]})
+    np.testing.assert_allclose(rr.scores(mine, ref, "IAE"), [0.5, 1.5, 1.0])  # 3 joints cancel in the ratio
+    np.testing.assert_allclose(rr.scores(ref, ref, "IAE"), 1.0)
+
+
+def test_agent_statistics_are_the_iqm_and_the_mann_whitney_probability():
+    rng = np.random.default_rng(0)
+    n_seeds, n_episodes = 5, 8
+    ref_values = rng.uniform(1.0, 2.0, n_episodes)
+    agent_scores = rng.uniform(0.5, 1.5, (n_seeds, n_episodes))
+    peer_scores = rng.uniform(0.5, 1.5, n_episodes)
+    results = {"tdlnsmc": fake_eval("tdlnsmc", {"IATE": ref_values}),
+               "peer": fake_eval("peer", {"IATE": peer_scores * ref_values})}
+    labels = [f"agent s{i}" for i in range(n_seeds)]
+    for i, label in enumerate(labels):
+        results[label] = fake_eval(label, {"IATE": agent_scores[i] * ref_values})
+    stat = rr.agent_stat(results, labels, "IATE", ["tdlnsmc", "peer"])
+    # IQM: the mean of the middle half of all seed x episode scores (40 scores: the 10th to 30th)
+    middle = np.sort(agent_scores.ravel())[10:30]
+    assert stat.iqm.value == pytest.approx(middle.mean())
+    assert stat.iqm.low <= stat.iqm.value <= stat.iqm.high
+    # P(improvement): per episode the fraction of seeds scoring lower than the peer, then the mean
+    expected = np.mean([(agent_scores[:, j] < peer_scores[j]).mean() for j in range(n_episodes)])
+    assert stat.improvement["peer"].value == pytest.approx(expected)
+    assert stat.improvement["tdlnsmc"].value == pytest.approx((agent_scores < 1.0).mean())
+
+
+def test_the_statistics_do_not_touch_numpy_global_generator():
+    np.random.seed(123)
+    expected = np.random.random()
+    np.random.seed(123)
+    results = {"tdlnsmc": uniform("tdlnsmc", 1.0), "a s0": uniform("a s0", 0.9), "a s1": uniform("a s1", 0.8)}
+    rr.agent_stat(results, ["a s0", "a s1"], "IAE", ["tdlnsmc"])
+    assert np.random.random() == expected
+
+
+def goal_results(agent_factor=0.9, plant=None):
+    """Every goal case with TD-LnSMC (1), tuned and TDE peers (1.2: worse) and one agent seed."""
+    out = {}
+    for name in (*rr.GOAL_CASES, "noise-0.01", "noise-0.05", *rr.OOD_CASES):
+        evs = {"tdlnsmc": uniform("tdlnsmc", 1.0), "tdlnsmc-tuned": uniform("tdlnsmc-tuned", 1.2),
+               "tdlnsmc-tde": uniform("tdlnsmc-tde", 1.2), "residual-ppo s0": uniform("residual-ppo s0",
+                                                                                    agent_factor)}
+        out[name] = evs
+    if plant is not None:
+        name, metric, joint, factor = plant
+        ev = out[name]["residual-ppo s0"]
+        rows = [r._replace(value=r.value * factor) if (r.metric, r.joint) == (metric, joint) else r
+                for r in ev.rows]
+        out[name]["residual-ppo s0"] = Evaluation(ev.policy, ev.case, SimpleNamespace(rows=rows))
+    return out
+
+
+RUN = rr.Run("residual-ppo", 0, None, {})
+
+
+def test_an_agent_better_everywhere_meets_every_goal():
+    [row] = rr.goal_rows(goal_results(0.9), [RUN])
+    assert row.passed and row.misses == []
+
+
+@pytest.mark.parametrize("plant, expected", [
+    # 0.9 * 1.12 = 1.008: just above the 1.005 slack
+    (("constant", "ISE", "q0", 1.12), "constant ISE q0 1.008x TD-LnSMC"),
+    (("randomized", "IATE", "q2", 1.2), "randomized IATE q2 1.080x TD-LnSMC"),
+    (("time-varying", "torque_tv", "all", 1.5), "time-varying torque TV 1.35x TD-LnSMC"),
+])
+def test_a_planted_miss_is_named_with_its_margin(plant, expected):
+    [row] = rr.goal_rows(goal_results(0.9, plant), [RUN])
+    assert not row.passed and row.misses == [expected]
+
+
+def test_an_agent_worse_than_the_tuned_gains_misses_that_goal():
+    results = goal_results(0.9)
+    results["randomized"]["tdlnsmc-tuned"] = uniform("tdlnsmc-tuned", 0.6)
+    [row] = rr.goal_rows(results, [RUN])
+    assert row.misses == ["summed IAE 1.500x tdlnsmc-tuned", "summed IATE 1.500x tdlnsmc-tuned"]
+
+
+def write_run(path, seed, env_id="FFSMResidual-v0", algo="ppo"):
+    (path / "final").mkdir(parents=True)
+    (path / "final" / "config.json").write_text(json.dumps({"seed": seed, "env_id": env_id, "algo": algo}))
+    return path
+
+
+def test_runs_are_found_in_parents_and_grouped_by_agent(tmp_path):
+    write_run(tmp_path / "a" / "ppo_s1", 1)
+    write_run(tmp_path / "a" / "ppo_s0", 0)
+    write_run(tmp_path / "tde_s0", 0, env_id="FFSMResidualTDE-v0")
+    write_run(tmp_path / "sac_s0", 0, algo="sac")
+    runs = rr.find_runs([tmp_path / "a", tmp_path / "tde_s0", tmp_path / "sac_s0"])
+    assert [(r.agent, r.seed) for r in runs] == [("residual-ppo", 0), ("residual-ppo", 1),
+                                                 ("residual-ppo-tde", 0), ("residual-sac", 0)]
+
+
+def test_no_runs_or_a_repeated_seed_is_an_error(tmp_path):
+    with pytest.raises(ValueError, match="no training run"):
+        rr.find_runs([tmp_path])
+    write_run(tmp_path / "x" / "s0", 0)
+    write_run(tmp_path / "y" / "s0", 0)
+    with pytest.raises(ValueError, match="same agent and seed"):
+        rr.find_runs([tmp_path / "x", tmp_path / "y"])
+
+
+@pytest.mark.slow
+def test_a_tiny_report_from_two_real_runs(tmp_path):
+    """Two 256-step PPO seeds, every case at 0.3 s: the files, the verdict rows, the goals section."""
+    pytest.importorskip("stable_baselines3")
+    from agents.training import TrainSettings, train
+
+    hp = tmp_path / "ppo.yml"
+    hp.write_text("FFSMResidual-v0:\n  n_envs: 2\n  n_timesteps: 256\n  policy: MlpPolicy\n  n_steps: 64\n"
+                  "  batch_size: 64\n  n_epochs: 1\n"
+                  "  normalize: \"{'norm_obs': True, 'norm_reward': True}\"\n"
+                  "  policy_kwargs: \"dict(net_arch=[8])\"\n")
+    for seed in (0, 1):
+        train(TrainSettings(out=tmp_path / "runs", hyperparams=hp, seed=seed, run_name=f"ppo_s{seed}",
+                            eval_freq=128, checkpoint_freq=10_000, progress_bar=False))
+    episodes = {name: 1 for name in rr.EPISODES} | {"randomized": 3}
+    out = rr.run_report([tmp_path / "runs"], tmp_path / "report", episodes=episodes, duration=0.3,
+                        progress=False)
+    readme = (out / "README.md").read_text()
+    verdict = (out / "verdict.md").read_text()
+    assert "residual-ppo" in verdict and "tdlnsmc-tde" in verdict and "IQM over 2 seeds" in verdict
+    assert "residual-ppo s0" in readme and "residual-ppo s1" in readme
+    assert (out / "figures" / "verdict.png").stat().st_size > 0
+    assert (out / "figures" / "learning_curves.png").stat().st_size > 0
+    rows = [line.split(",")[:2] for line in (out / "metrics.csv").read_text().splitlines()[1:]]
+    assert ["residual-ppo s1", "payload"] in rows and ["tdlnsmc k3=31.2", "randomized"] in rows
