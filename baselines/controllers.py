@@ -31,6 +31,8 @@ import numpy as np
 
 from baselines.gains import DEFAULT_PRESET, FOSMCGains, Gains, LnSMCGains, LSMCGains, TDLnSMCGains
 from baselines.surfaces import (
+    DELAY_FORMS,
+    LOG_FORMS,
     FractionalSurface,
     LinearSurface,
     LogarithmicSurface,
@@ -101,6 +103,8 @@ class SlidingModeController(ABC, Generic[G]):
     name: ClassVar[str]  #: the policy name, e.g. ``"tdlnsmc"``
     label: ClassVar[str]  #: the name in tables and figures, e.g. ``"TD-LnSMC"``
     gains_type: ClassVar[type[Gains]]
+    #: Constructor keywords beyond the gains that :meth:`from_env` accepts among its overrides.
+    OPTIONS: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, nominal_model: ChainModel, dt: float, torque_limit: float | np.ndarray,
                  gains: G | None = None) -> None:
@@ -139,15 +143,17 @@ class SlidingModeController(ABC, Generic[G]):
     def from_env(cls, env: Any, /, preset: str = DEFAULT_PRESET, **overrides: Any) -> Self:
         """Build the controller for ``env`` from a gain preset with some gains overridden.
 
-        Takes the nominal model, ``dt`` and torque limit of ``env.unwrapped``.
+        Takes the nominal model, ``dt`` and torque limit of ``env.unwrapped``. Overrides named in
+        :attr:`OPTIONS` are constructor keywords (e.g. TD-LnSMC's ``delay``), the others gains.
 
         Raises:
-            ValueError: for an unknown preset or gain name (the message lists the valid ones) or
-                an out-of-range gain.
+            ValueError: for an unknown preset or gain name (the message lists the valid ones), an
+                out-of-range gain or an invalid option.
         """
         base = env.unwrapped
+        options = {k: overrides.pop(k) for k in cls.OPTIONS if k in overrides}
         return cls(base.nominal_model, base.dt, base.torque_limit,
-                   cls.gains_type.preset(preset, **overrides))  # type: ignore[arg-type]
+                   cls.gains_type.preset(preset, **overrides), **options)  # type: ignore[arg-type]
 
     def reset(self) -> None:
         """Clear the memory of every batch element (and forget the batch size)."""
@@ -272,7 +278,7 @@ class LSMC(SlidingModeController[LSMCGains]):
 
 
 class LnSMC(SlidingModeController[LnSMCGains]):
-    r"""Logarithmic sliding-mode control (element-wise, ``shared/MODEL.md`` section 5).
+    r"""Logarithmic sliding-mode control (element-wise by default, ``shared/MODEL.md`` section 5).
 
     .. math::
 
@@ -284,15 +290,35 @@ class LnSMC(SlidingModeController[LnSMCGains]):
     then saturation; all operations on vectors are element-wise. The middle terms are exactly
     ``Sdot - eddot``, so on the nominal plant ``Sdot = -k3 S``.
     Gains: :class:`~baselines.gains.LnSMCGains` (reaching gain ``k3``).
+
+    ``log_form="norm"`` reads the paper's ``qe / ||qe||`` as the unit error vector instead,
+    ``S = beta ln(k1 ||e|| + 1) e / ||e|| + k2 e + edot``, with the exact ``Sdot - eddot`` of that
+    surface in the law (:class:`~baselines.surfaces.LogarithmicSurface`).
+
+    Args:
+        nominal_model: see :class:`SlidingModeController`.
+        dt: see :class:`SlidingModeController`.
+        torque_limit: see :class:`SlidingModeController`.
+        gains: see :class:`SlidingModeController`.
+        log_form: ``"element-wise"`` (default) or ``"norm"`` (:data:`~baselines.surfaces.LOG_FORMS`).
+
+    Raises:
+        ValueError: as :class:`SlidingModeController`, or naming ``log_form``.
     """
 
     name: ClassVar[str] = "lnsmc"
     label: ClassVar[str] = "LnSMC"
     gains_type: ClassVar[type[Gains]] = LnSMCGains
+    OPTIONS: ClassVar[tuple[str, ...]] = ("log_form",)
+
+    def __init__(self, nominal_model: ChainModel, dt: float, torque_limit: float | np.ndarray,
+                 gains: LnSMCGains | None = None, log_form: str = LOG_FORMS[0]) -> None:
+        self.log_form = log_form
+        super().__init__(nominal_model, dt, torque_limit, gains)
 
     def _make_surface(self) -> SlidingSurface:
         g = self.gains
-        return LogarithmicSurface(g.beta, g.k1, g.k2)
+        return LogarithmicSurface(g.beta, g.k1, g.k2, self.log_form)
 
     def _reaching_gain(self) -> float:
         return self.gains.k3
@@ -316,15 +342,42 @@ class TDLnSMC(SlidingModeController[TDLnSMCGains]):
     ``k3 / (1 - k4)`` on ``S0`` (about 80 1/s with table 2), with a lag of ``1 / (1 - k4)``
     samples. ``S_{k-1}`` is kept per batch element and cleared on reset.
     Gains: :class:`~baselines.gains.TDLnSMCGains` (reaching gain ``k3``).
+
+    The reconstruction's options (defaults: the law above): ``delay`` ``d`` [samples] replaces
+    ``S_{k-1}`` by ``S_{k-d}`` (a delay ``T = d dt``), ``delay_form`` says where ``k4`` enters
+    (``"recursive"``: above; ``"fir"``: ``S_k = S0_k + k4 S0_{k-d}``; ``"unit-gain"``:
+    ``S_k = (1 - k4) S0_k + k4 S_{k-d}``; :class:`~baselines.surfaces.TimeDelaySurface`), and
+    ``log_form`` reads ``S0`` element-wise or with the vector norm, as :class:`LnSMC`.
+
+    Args:
+        nominal_model: see :class:`SlidingModeController`.
+        dt: see :class:`SlidingModeController`.
+        torque_limit: see :class:`SlidingModeController`.
+        gains: see :class:`SlidingModeController`.
+        delay: ``d`` [samples], an integer ``>= 1`` (default 1: the previous sample).
+        delay_form: one of :data:`~baselines.surfaces.DELAY_FORMS` (default ``"recursive"``).
+        log_form: one of :data:`~baselines.surfaces.LOG_FORMS` (default ``"element-wise"``).
+
+    Raises:
+        ValueError: as :class:`SlidingModeController`, or naming ``delay``, ``delay_form`` or
+            ``log_form``.
     """
 
     name: ClassVar[str] = "tdlnsmc"
     label: ClassVar[str] = "TD-LnSMC"
     gains_type: ClassVar[type[Gains]] = TDLnSMCGains
+    OPTIONS: ClassVar[tuple[str, ...]] = ("delay", "delay_form", "log_form")
+
+    def __init__(self, nominal_model: ChainModel, dt: float, torque_limit: float | np.ndarray,
+                 gains: TDLnSMCGains | None = None, delay: int = 1, delay_form: str = DELAY_FORMS[0],
+                 log_form: str = LOG_FORMS[0]) -> None:
+        self.delay, self.delay_form, self.log_form = delay, delay_form, log_form
+        super().__init__(nominal_model, dt, torque_limit, gains)
 
     def _make_surface(self) -> SlidingSurface:
         g = self.gains
-        return TimeDelaySurface(LogarithmicSurface(g.beta, g.k1, g.k2), g.k4)
+        return TimeDelaySurface(LogarithmicSurface(g.beta, g.k1, g.k2, self.log_form), g.k4, self.delay,
+                                self.delay_form)
 
     def _reaching_gain(self) -> float:
         return self.gains.k3

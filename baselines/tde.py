@@ -88,6 +88,8 @@ class TDLnSMCTDE(TDLnSMC):
     name: ClassVar[str] = "tdlnsmc-tde"
     label: ClassVar[str] = "TD-LnSMC + TDE"
     gains_type: ClassVar[type[Gains]] = TDLnSMCGains
+    #: The TD-LnSMC part has the default surface; :meth:`from_env` takes ``filter_time`` and ``bound``.
+    OPTIONS: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, nominal_model: ChainModel, dt: float, torque_limit: float | np.ndarray,
                  gains: TDLnSMCGains | None = None, filter_time: float = TDE_FILTER_TIME,

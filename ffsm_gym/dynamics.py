@@ -27,6 +27,8 @@ import numpy as np
 from ffsm_gym.params import ChainParams, Disturbance, UnknownDynamics
 
 INTEGRATORS: Final = ("euler", "rk4")
+#: Rows of :attr:`PlantArrays.disturbance` (:meth:`~ffsm_gym.params.Disturbance.as_array`).
+DISTURBANCE_ROWS: Final = 6
 
 #: Decorator of every compiled kernel of the project (cached on disk, no fast-math reordering).
 jit = numba.njit(cache=True, fastmath=False, nogil=True)
@@ -178,7 +180,8 @@ class PlantArrays(NamedTuple):
         coupling: ``A`` of each plant, ``(B, n, n)`` [kg m^2].
         inertia: ``I_k`` of each plant, ``(B, n)`` [kg m^2].
         friction: rows viscous [N m s/rad], Coulomb [N m], Coulomb tanh scale [rad/s]; ``(B, 3, n)``.
-        disturbance: rows amplitude [N m], frequency [rad/s], phase [rad], onset [s]; ``(B, 4, n)``.
+        disturbance: rows amplitude [N m], frequency [rad/s], phase [rad], onset [s], sign [-] and
+            time origin [s] (:meth:`~ffsm_gym.params.Disturbance.as_array`); ``(B, 6, n)``.
     """
 
     coupling: np.ndarray
@@ -222,7 +225,7 @@ def make_plant(
                     f"unknown_dynamics.{name} must have {n} entries, got {getattr(unknown, name)!r}"
                 )
         friction = np.array([unknown.viscous, unknown.coulomb, (unknown.coulomb_velocity,) * n])
-    dist = np.zeros((4, n)) if disturbance is None else disturbance.as_array(n)
+    dist = np.zeros((DISTURBANCE_ROWS, n)) if disturbance is None else disturbance.as_array(n)
     model = ChainModel.from_params(true_params)
     plant = PlantArrays(
         model.coupling[None].copy(), model.inertia[None].copy(), friction[None], dist[None]
@@ -308,9 +311,15 @@ def _solve_spd(m, w, out):
 
 @inline
 def _disturbance(dist, i, t, j):
-    """``d_j(t) = A_j sin(w_j t + phase_j)`` if ``t >= onset_j`` else 0, for plant ``i``."""
+    """``d_j(t) = sign_j A_j sin(w_j (t - t0_j) + phase_j)`` if ``t >= onset_j`` else 0, for plant ``i``.
+
+    The value as it enters the left side of ``M qddot + C qdot + h + d = sat(tau)``: ``sign_j`` is
+    ``+1`` (``Disturbance.side = "left"``) or ``-1`` (``"right"``), ``t0_j`` is ``0`` (``time_base =
+    "absolute"``) or the onset (``"onset"``). With the defaults, ``1 * A`` and ``t - 0`` are exact, so
+    the value is bit for bit ``A sin(w t + phase)``.
+    """
     if t >= dist[i, 3, j]:
-        return dist[i, 0, j] * np.sin(dist[i, 1, j] * t + dist[i, 2, j])
+        return dist[i, 4, j] * dist[i, 0, j] * np.sin(dist[i, 1, j] * (t - dist[i, 5, j]) + dist[i, 2, j])
     return 0.0
 
 
@@ -454,7 +463,10 @@ def friction_torque(friction, qdot):
 
 @jit
 def disturbance_torque(dist, t):
-    """Return the disturbance ``d(t)`` [N m], ``(B, n)``, for ``dist (B, 4, n)`` and ``t (B,)`` [s]."""
+    """Return the disturbance ``d(t)`` [N m] ``(B, n)`` on the left side of the plant equation.
+
+    ``dist`` is :attr:`PlantArrays.disturbance` ``(B, 6, n)``, ``t`` the times [s] ``(B,)``.
+    """
     nb, _, n = dist.shape
     out = np.empty((nb, n))
     for i in range(nb):

@@ -97,15 +97,17 @@ class FFSMTrackEnv(gym.Env):
 
     ## Info (every step)
     ``q``, ``qdot`` (true, rad, rad/s), ``t`` (s), ``tau`` (applied, N m), ``tau_command`` (before
-    saturation, N m), ``disturbance`` (``d(t)`` at the start of the step, N m), ``saturated`` (bool per
+    saturation, N m), ``disturbance`` (``d(t)`` at the start of the step, N m, as it enters the left side
+    of the plant equation: minus the profile if ``Disturbance.side == "right"``), ``saturated`` (bool per
     joint),
     ``diverged``, and the reward terms.
 
     ## Arguments
     - ``scenario``: ``"time-varying"`` (default) or ``"constant"``, or a
       :class:`~ffsm_gym.scenarios.Scenario`.
-    - ``disturbance``: ``"paper"`` (default, ``[15 cos 10t, 15 sin 10t, 15 sin 10t]`` N m for ``t >= 10`` s),
-      ``None`` (off) or a :class:`~ffsm_gym.params.Disturbance`.
+    - ``disturbance``: ``"paper"`` (default, ``[15 cos 10t, 15 sin 10t, 15 sin 10t]`` N m for ``t >= 10`` s,
+      on the left side of the plant equation, in absolute time), ``None`` (off) or a
+      :class:`~ffsm_gym.params.Disturbance` (its ``side`` and ``time_base`` are reconstruction choices).
     - ``unknown_dynamics``: ``"paper"`` (default: +10 % masses and inertias, joint friction; a choice,
       see MODEL.md section 2), ``None`` (ideal plant, true = nominal) or an
       :class:`~ffsm_gym.params.UnknownDynamics`.

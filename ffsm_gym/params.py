@@ -139,19 +139,37 @@ class UnknownDynamics:
 IDEAL_PLANT: Final = UnknownDynamics(1.0, 1.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
 
+#: Sides of the plant equation the disturbance can enter (:attr:`Disturbance.side`).
+DISTURBANCE_SIDES: Final = ("left", "right")
+#: Time bases of the disturbance profile (:attr:`Disturbance.time_base`).
+DISTURBANCE_TIME_BASES: Final = ("absolute", "onset")
+
+
 @dataclass(frozen=True)
 class Disturbance:
     """External disturbance ``d_j(t) = amplitude_j sin(frequency_j t + phase_j)`` for ``t >= onset_j``.
 
     Zero before the onset. The default is the paper's ``[15 cos 10t, 15 sin 10t, 15 sin 10t]`` N m from
-    10 s on (the cosine is the phase ``pi/2``). Time ``t`` is absolute episode time, not time since onset.
-    Each field is a scalar (the same for every coordinate) or one value per coordinate.
+    10 s on (the cosine is the phase ``pi/2``). Each of the first four fields is a scalar (the same for
+    every coordinate) or one value per coordinate.
+
+    Two reconstruction choices (``shared/MODEL.md`` section 2; the paper's prose fixes neither) are
+    fields too, with the defaults that MODEL.md states:
+
+    - ``side``: where ``d`` enters the plant equation. ``"left"`` (default):
+      ``M qddot + C qdot + h + d = sat(tau)``, so ``d`` opposes the torque; ``"right"``:
+      ``M qddot + C qdot + h = sat(tau) + d`` (the same as ``"left"`` with the amplitude negated).
+    - ``time_base``: the time ``t`` of the profile. ``"absolute"`` (default): absolute episode time;
+      ``"onset"``: time since the onset, ``d_j = amplitude_j sin(frequency_j (t - onset_j) + phase_j)``,
+      so the profile starts at its phase when it switches on.
     """
 
     amplitude: float | tuple[float, ...] = 15.0  #: [N m]
     frequency: float | tuple[float, ...] = 10.0  #: [rad/s]
     phase: float | tuple[float, ...] = (math.pi / 2, 0.0, 0.0)  #: [rad]
     onset: float | tuple[float, ...] = 10.0  #: [s]
+    side: str = "left"  #: one of :data:`DISTURBANCE_SIDES`
+    time_base: str = "absolute"  #: one of :data:`DISTURBANCE_TIME_BASES`
 
     def __post_init__(self) -> None:
         for name in ("amplitude", "frequency", "phase", "onset"):
@@ -166,12 +184,25 @@ class Disturbance:
                 check_nonnegative(f"onset[{i}]", v)
         else:
             check_nonnegative("onset", self.onset)
+        for name, valid in (("side", DISTURBANCE_SIDES), ("time_base", DISTURBANCE_TIME_BASES)):
+            value = getattr(self, name)
+            if not isinstance(value, str) or value not in valid:
+                raise ValueError(f"disturbance.{name} must be one of {valid}, got {value!r}")
 
     def as_array(self, n: int) -> np.ndarray:
-        """Return rows amplitude, frequency, phase, onset ``(4, n)`` for ``n`` coordinates.
+        """Return the kernel's rows ``(6, n)`` for ``n`` coordinates.
+
+        Rows: amplitude [N m], frequency [rad/s], phase [rad], onset [s], then the sign with which
+        ``d`` enters the left side of the plant equation (``+1`` for ``side="left"``, ``-1`` for
+        ``"right"``) and the time origin ``t0_j`` [s] of the profile (``0`` for
+        ``time_base="absolute"``, ``onset_j`` for ``"onset"``): the kernel evaluates
+        ``sign_j amplitude_j sin(frequency_j (t - t0_j) + phase_j)`` for ``t >= onset_j``.
 
         Raises:
             ValueError: naming the field if a per-coordinate field does not have ``n`` entries.
         """
-        return np.array([as_vector(f"disturbance.{name}", getattr(self, name), n)
-                         for name in ("amplitude", "frequency", "phase", "onset")])
+        rows = [as_vector(f"disturbance.{name}", getattr(self, name), n)
+                for name in ("amplitude", "frequency", "phase", "onset")]
+        sign = (1.0 if self.side == "left" else -1.0,) * n
+        origin = rows[3] if self.time_base == "onset" else (0.0,) * n
+        return np.array([*rows, sign, origin])

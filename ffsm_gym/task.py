@@ -194,7 +194,9 @@ class StepRecord(NamedTuple):
     qdot: np.ndarray  #: [rad/s] true rates after the step ``(B, n)``
     tau: np.ndarray  #: [N m] applied (saturated) torque, held over the step ``(B, n)``
     tau_command: np.ndarray  #: [N m] commanded torque before saturation ``(B, n)``
-    disturbance: np.ndarray  #: [N m] ``d(t)`` at the start of the step ``(B, n)``
+    #: [N m] ``d(t)`` at the start of the step, as it enters the left side of
+    #: ``M qddot + C qdot + h + d = sat(tau)`` (``Disturbance.side``) ``(B, n)``
+    disturbance: np.ndarray
     reward_tracking: np.ndarray  #: the tracking reward term ``(B,)``
     reward_torque: np.ndarray  #: the torque reward term ``(B,)``
     diverged: np.ndarray  #: bool ``(B,)``: the new state is non-finite or out of bounds

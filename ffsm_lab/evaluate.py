@@ -54,7 +54,8 @@ def evaluate_policy(policy: str, case: EvalCase, n_episodes: int = 1, seed: int 
         n_episodes: number of episodes.
         seed: seed of episode 0 (``None``: the case's default seed).
         gains_preset: overrides the case's preset (for policies that follow the case's gains).
-        gains: gain overrides (controllers only).
+        gains: gain overrides (controllers only); they may also hold a controller's constructor
+            options, e.g. TD-LnSMC's ``delay`` (:attr:`~baselines.controllers.SlidingModeController.OPTIONS`).
         model_path: the model directory of a learned policy (default: its shipped model).
         label: the policy label of the rows (default: ``policy``).
         env_overrides: env keywords on top of the case's (e.g. ``duration``).
