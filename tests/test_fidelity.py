@@ -1,8 +1,9 @@
-"""The reconstruction choices as parameters, each law against its derivation.
+"""The reconstruction choices as parameters, and the agreement figures with Table 3.
 
-The disturbance's sign and time base against its formula, the norm reading of the logarithmic surface
-against a finite-difference derivative of ``S``, the delayed time-delay surfaces against hand-computed
-sequences.
+Each law is checked against its derivation: the disturbance's sign and time base against its formula,
+the norm reading of the logarithmic surface against a finite-difference derivative of ``S``, the
+delayed time-delay surfaces against hand-computed sequences, the log gap and the ranking on tables
+built by hand.
 """
 
 import math
@@ -14,8 +15,10 @@ from baselines import make_controller
 from baselines.surfaces import LinearSurface, LogarithmicSurface, TimeDelaySurface
 from ffsm_gym.dynamics import DISTURBANCE_ROWS, disturbance_torque, make_plant, step
 from ffsm_gym.env import FFSMTrackEnv
+from ffsm_gym.metrics import MetricRow
 from ffsm_gym.params import ChainParams, Disturbance
 from ffsm_gym.scenarios import reference
+from ffsm_lab.paper.agreement import PublishedTable, agreement, load_table3, ours_from_rows
 
 BETA, K1, K2 = 0.925, 12.445, 0.485  # table 2
 
@@ -195,3 +198,62 @@ def test_bad_surface_options_name_the_field(policy, options, name):
 def test_surface_options_reach_the_surface():
     ctrl = make_controller("tdlnsmc", FFSMTrackEnv(duration=0.1), delay=5, delay_form="fir", log_form="norm")
     assert (ctrl.surface.delay, ctrl.surface.form, ctrl.surface.inner.form) == (5, "fir", "norm")
+
+
+# ------------------------------------------------------------------------------------------------
+# The agreement figures (ffsm_lab.paper.agreement)
+# ------------------------------------------------------------------------------------------------
+def _table(values):
+    return PublishedTable("hand-made", "paper", ("q0",), values, "tdlnsmc lowest")
+
+
+def test_agreement_figures_on_a_hand_made_table():
+    paper = {"tdlnsmc": {"ISE": (1.0,), "IAE": (2.0,), "IATE": (4.0,)},
+             "lnsmc": {"ISE": (2.0,), "IAE": (3.0,), "IATE": (5.0,)}}
+    ours = {"tdlnsmc": {"ISE": (math.e,), "IAE": (2.0,), "IATE": (4.0,)},  # ln ratios 1, 0, 0
+            "lnsmc": {"ISE": (2.0 / math.e,), "IAE": (3.0 * math.e ** 2,), "IATE": (5.0,)}}  # -1, 2, 0
+    a = agreement(ours, _table(paper))
+    # By hand: sqrt((1 + 0 + 0 + 1 + 4 + 0) / 6) = 1; TD-LnSMC lowest in IAE (2 < 22.2), IATE (4 < 5),
+    # not in ISE (e = 2.72 > 2 / e = 0.74).
+    assert a.log_gap == pytest.approx(1.0, rel=1e-12)
+    assert (a.ranking, a.ranking_cells) == (2, 3)
+    assert a.lowest == ("lnsmc", "tdlnsmc", "tdlnsmc")
+    assert a.policy_gap("lnsmc") == pytest.approx(math.sqrt(5 / 3), rel=1e-12)
+    np.testing.assert_allclose([c.ratio for c in a.cells], [math.e, 1, 1, 1 / math.e, math.e ** 2, 1])
+
+
+def test_agreement_ties_and_failures():
+    paper = {"tdlnsmc": {"ISE": (1.0,), "IAE": (1.0,), "IATE": (1.0,)},
+             "lnsmc": {"ISE": (1.0,), "IAE": (1.0,), "IATE": (1.0,)}}
+    ours = {"tdlnsmc": {"ISE": (1.0,), "IAE": (math.nan,), "IATE": (0.5,)},
+            "lnsmc": {"ISE": (1.0,), "IAE": (1.0,), "IATE": (math.inf,)}}
+    a = agreement(ours, _table(paper))
+    assert a.ranking == 1  # a tie is not lowest; a NaN TD-LnSMC never is; an inf rival always loses
+    assert a.log_gap == math.inf
+    with pytest.raises(ValueError, match="proposed"):
+        agreement(ours, _table(paper), proposed="pid")
+
+
+def test_table3_is_the_papers_and_agrees_with_itself():
+    t3 = load_table3()
+    assert t3.policies == ("tdlnsmc", "lnsmc", "lsmc", "fosmc") and t3.joints == ("q0", "q1", "q2")
+    assert t3.values["tdlnsmc"]["ISE"] == (2.99, 125.66, 17.71)
+    assert t3.values["fosmc"]["IATE"] == (140.62, 689.51, 1050.0)
+    own = agreement(t3.values, t3)
+    assert (own.log_gap, own.ranking, own.ranking_cells) == (0.0, 9, 9)  # the paper's claim on its table
+    doubled = {p: {m: tuple(2 * v for v in row) for m, row in by.items()} for p, by in t3.values.items()}
+    assert agreement(doubled, t3).log_gap == pytest.approx(math.log(2), rel=1e-12)
+
+
+def test_ours_from_rows_takes_the_paper_convention_full_window_and_skips_diverged_episodes():
+    t3 = load_table3()
+
+    def row(value, convention="paper", window="full", episode=0, diverged=False):
+        return MetricRow("q0", "ISE", convention, window, value, "rad^2", "tdlnsmc", "c", episode, episode,
+                         100, diverged)
+
+    rows = [row(3.0), row(5.0, episode=1), row(99.0, convention="integral"), row(99.0, window="post"),
+            row(99.0, episode=2, diverged=True)]
+    ours = ours_from_rows(rows, t3)
+    assert ours["tdlnsmc"]["ISE"][0] == 4.0
+    assert math.isnan(ours["tdlnsmc"]["ISE"][1]) and math.isnan(ours["lsmc"]["IAE"][0])

@@ -89,3 +89,7 @@ def test_short_paper_study_writes_the_report(tmp_path):
         assert (out / "figures" / f"{figure}.png").stat().st_size > 0
     assert (out / "metrics.csv").exists()
     assert [p.name for p in tmp_path.iterdir()] == ["paper"]
+    # Table 3 beside the reconstruction: 36 cells, then the two agreement figures.
+    section = readme.split("## The paper's Table 3 beside the reconstruction")[1].split("\n## ")[0]
+    assert section.count("\n| tdlnsmc |") == 9 and section.count("\n| fosmc |") == 9
+    assert "| fosmc | IATE [rad s] | q2 | 1050 |" in section and "log gap" in section and "ranking" in section

@@ -12,6 +12,18 @@ import numpy as np
 from baselines.gains import TDLnSMCGains
 from ffsm_gym.metrics import TORQUE_METRICS, TRACKING_METRICS, MetricRow
 from ffsm_lab.evaluate import Evaluation
+from ffsm_lab.paper.agreement import (
+    FACTOR,
+    Agreement,
+    PublishedTable,
+    agreement,
+    cells_within,
+    load_table3,
+    lost_cells,
+    magnitude_verdict,
+    ours_from_rows,
+    ranking_verdict,
+)
 from ffsm_lab.paper.study import (
     COMMAND,
     EQUIVALENT_LABEL,
@@ -198,11 +210,67 @@ Implementation choices:
 def _claims(results: StudyResults, settle: Mapping[str, Mapping[str, float | None]],
             increase: Mapping[str, float]) -> str:
     """The claims table: each claim of the paper, a verdict computed from the numbers, the evidence."""
-    rows = [_claim_tracking(results), _claim_convergence(settle), _claim_chattering(results)]
+    published, table3 = table3_agreement(results)
+    rows = [*_claims_table3(published, table3), _claim_tracking(results), _claim_convergence(settle),
+            _claim_chattering(results)]
     if increase:
         rows.append(_claim_disturbance(results, increase))
     rows += [_claim_noise(results), _claim_low_gains(results)]
     return _md(["claim (paper)", "in this reconstruction", "evidence"], rows, numeric=False)
+
+
+# ------------------------------------------------------------------------------------------------
+# The paper's Table 3 beside the reconstruction
+# ------------------------------------------------------------------------------------------------
+def table3_agreement(results: StudyResults) -> tuple[PublishedTable, Agreement]:
+    """Table 3 and its agreement with the time-varying case (table 2 gains) in the paper convention."""
+    published = load_table3()
+    return published, agreement(ours_from_rows(_rows(results.cases["time-varying"]), published), published)
+
+
+def _agreement_text(published: PublishedTable, a: Agreement) -> str:
+    lost = lost_cells(a, published)
+    own = agreement(published.values, published)
+    return (f"log gap {a.log_gap:.3f} (RMS over the {len(a.cells)} cells of `ln(ours / paper)`; a typical "
+            f"factor {math.exp(a.log_gap):.2f}), {cells_within(a)} of {len(a.cells)} cells within a factor "
+            f"{FACTOR:g}, per method " + ", ".join(f"{p} {a.policy_gap(p):.2f}" for p in published.policies)
+            + f"; ranking {a.ranking}/{a.ranking_cells}: TD-LnSMC is lowest in {a.ranking} of the "
+            f"{a.ranking_cells} (metric, joint) cells" + (f", not in {'; '.join(lost)}" if lost else "")
+            + f" (the published table, by the same rule: {own.ranking}/{own.ranking_cells})")
+
+
+def _claims_table3(published: PublishedTable, a: Agreement) -> list[list[str]]:
+    """The two claims of Table 3 as rows of the claims table."""
+    lost = lost_cells(a, published)
+    return [
+        [f"Table 3: TD-LnSMC has the lowest ISE, IAE and IATE in all {a.ranking_cells} (metric, joint) cells",
+         ranking_verdict(a), f"ranking {a.ranking}/{a.ranking_cells}" + (f"; not lowest in {'; '.join(lost)}"
+                                                                           if lost else "")],
+        ["Table 3's published values (time-varying case, table 2 gains)", magnitude_verdict(a),
+         f"log gap {a.log_gap:.3f} over the {len(a.cells)} cells; {cells_within(a)}/{len(a.cells)} within a "
+         f"factor {FACTOR:g}; per method "
+         + ", ".join(f"{p} {a.policy_gap(p):.2f}" for p in published.policies)],
+    ]
+
+
+def _published_section(results: StudyResults) -> str:
+    """The side-by-side table of Table 3 and the reconstruction, its agreement figures and verdicts."""
+    published, a = table3_agreement(results)
+    units = {r.metric: r.unit for r in _rows(results.cases["time-varying"]) if r.convention == "paper"}
+    body = [[c.policy, f"{c.metric} [{units.get(c.metric, '')}]", c.joint, f"{c.paper:.5g}", f"{c.ours:.5g}",
+             f"{c.ratio:.3g}"] for c in a.cells]
+    table = _md(["controller", "metric [unit]", "joint", "paper", "ours", "ours / paper"], body)
+    return (
+        "## The paper's Table 3 beside the reconstruction\n\n"
+        f"The paper's values: {published.source}. Their convention: {published.convention}. (Read from "
+        "`ffsm_lab/paper/table3.json`, a copy of `shared/paper/table3.json`.) Ours: the time-varying case "
+        "with the table 2 gains of section (a) below, in the same **paper (sums over 1 ms samples)** "
+        "convention, window full.\n\n" + table
+        + "\n\n**Agreement.** " + _agreement_text(published, a) + ".\n\n"
+        "**The paper's claims on Table 3.** That TD-LnSMC is lowest in every cell: "
+        f"**{ranking_verdict(a)}** (ranking {a.ranking}/{a.ranking_cells}). The published values: "
+        f"**{magnitude_verdict(a)}** (log gap {a.log_gap:.3f}). Which reconstruction choices move the two "
+        "figures, one at a time and in pairs: `reports/fidelity/` (`python evaluate.py --study fidelity`).")
 
 
 def _verdict(hits: int, total: int) -> str:
@@ -306,7 +374,8 @@ def render_report(results: StudyResults, figures: Mapping[str, list[str]], seed:
         "every other case is one deterministic 20 s episode. `metrics.csv` holds every metric row "
         "(tidy: " + ", ".join(CSV_COLUMNS) + "), including the pre/post-onset windows.",
         "The paper's equations survive only as prose, so this is a **reconstruction**; the paper's own "
-        "numbers are not reproduced here. Its published ISE/IAE/IATE are of the size of plain sums over "
+        "Table 3 stands beside its numbers in the section after the claims. Its published ISE/IAE/IATE are "
+        "of the size of plain sums over "
         "the 1 ms samples, so every tracking table is given in both conventions, never mixed: "
         "**integral (rad^2 s, rad s, rad s^2)** and **paper (sums over 1 ms samples)** (about the "
         "integral divided by 1 ms).",
@@ -314,6 +383,7 @@ def render_report(results: StudyResults, figures: Mapping[str, list[str]], seed:
         + _CHOICES.replace("<e0>", f"{SURFACE_E0:g}").replace("<dt>", f"{SURFACE_DT:g}").replace(
             "<horizon>", f"{SURFACE_HORIZON:g}"),
         "## The paper's claims in this reconstruction\n\n" + claims,
+        _published_section(results),
         "## (a) Table 2 gains: constant and time-varying references\n\n"
         "Gains (table 2): TD-LnSMC and LnSMC k1 = 12.445, k2 = 0.485, k3 = 11.165, beta = 0.925 "
         "(TD-LnSMC k4 = 0.86); LSMC k1 = 4.84, k2 = 14.89; FOSMC k1 = 4.84, k2 = 14.89, k3 = 0.3, "
@@ -369,7 +439,7 @@ def _discussion(results: StudyResults, settle: Mapping[str, Mapping[str, float |
     return "\n\n".join([
         _discuss_tracking(results), _discuss_gain(results, td_high), _discuss_convergence(settle),
         _discuss_chattering(results), _discuss_disturbance(results), _discuss_low_gains(results),
-        _discuss_sweep(results), _discuss_surfaces(results, td_high), _CAVEATS])
+        _discuss_sweep(results), _discuss_surfaces(results, td_high), _caveats(results)])
 
 
 def _rank(values: Mapping[str, float], policy: str = "tdlnsmc") -> int:
@@ -566,17 +636,21 @@ def _discuss_surfaces(results: StudyResults, td_high: TDLnSMCGains) -> str:
         "for the TD surface, with the caveat that it compares surfaces at different effective gains.")
 
 
-_CAVEATS: Final = (
-    "**What looks off, or could be.** (1) The paper's numbers cannot be checked here: its equations survive "
-    "as prose, and several reconstruction choices (where k4 enters, the unknown dynamics, the start states) "
-    "change the numbers. (2) TD-LnSMC's tracking advantage disappears at equal effective gain (its noise "
-    "filtering remains), which suggests that either the paper's TD term enters differently or its "
-    "comparison was not gain-matched. (3) FOSMC with "
-    "the "
-    "table 2 gains is much weaker than the other three, mostly through its small reaching gain k3 = 0.3 "
-    "1/s; a "
-    "fair comparison would tune it. (4) Claims about chattering do not apply to laws without a switching "
-    "term; they may refer to a switching reaching law that the prose does not give.")
+def _caveats(results: StudyResults) -> str:
+    """What looks off; item (1) from the agreement with Table 3."""
+    published, a = table3_agreement(results)
+    worst = max(published.policies, key=a.policy_gap)
+    return (
+        "**What looks off, or could be.** (1) The paper's Table 3 is reproduced only to a typical factor "
+        f"{math.exp(a.log_gap):.2f} (log gap {a.log_gap:.3f}; the largest per-method gap is {worst}'s, "
+        f"{a.policy_gap(worst):.2f}): its equations survive as prose, and several reconstruction choices "
+        "(where k4 enters, the unknown dynamics, the start states) change the numbers; `reports/fidelity/` "
+        "measures by how much. (2) TD-LnSMC's tracking advantage disappears at equal effective gain (its "
+        "noise filtering remains), which suggests that either the paper's TD term enters differently or its "
+        "comparison was not gain-matched. (3) FOSMC with the table 2 gains is much weaker than the other "
+        "three, mostly through its small reaching gain k3 = 0.3 1/s; a fair comparison would tune it. (4) "
+        "Claims about chattering do not apply to laws without a switching term; they may refer to a "
+        "switching reaching law that the prose does not give.")
 
 
 def _equivalent_gap(results: StudyResults) -> float:
