@@ -11,6 +11,7 @@ Examples::
     python evaluate.py --policy all --scenario randomized --episodes 50   # the held-out case
     python evaluate.py --policy tdlnsmc --env-kwargs payload:True noise_std:0.01
     python evaluate.py --study paper                 # regenerate reports/paper
+    python evaluate.py --study fidelity              # regenerate reports/fidelity
     python evaluate.py --sweep default               # regenerate reports/robustness
     python evaluate.py --tune tdlnsmc --trials 200   # tune TD-LnSMC's gains (Optuna)
 """
@@ -47,6 +48,14 @@ EPILOG = """\
 the paper study (MODEL.md sections 4-6; about a minute):
   python evaluate.py --study paper [--out reports/paper]
 regenerates reports/paper/ (README.md report, figures, metrics.csv). Only --out and --seed apply.
+
+the fidelity study (ffsm_lab.paper.fidelity; about two minutes):
+  python evaluate.py --study fidelity [--out reports/fidelity]
+varies each documented reconstruction choice one at a time (initial state, the TD surface's delay and
+where k4 enters, the unknown dynamics, the disturbance's sign and time base, Euler/RK4, the LnSMC
+surface's reading, FOSMC's memory), then pairs of those that move the figures, and reports per
+variant the agreement with the paper's Table 3 (log gap, ranking). Only --out, --seed, --duration
+and --no-plots apply.
 
 robustness sweeps (ffsm_lab.sweep; the default one takes a few minutes on 2 cores):
   python evaluate.py --sweep default [--out reports/robustness] [--episodes N] [--axes a,b]
@@ -115,8 +124,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"numba threads of the batched env (default: {DEFAULT_THREADS}; more only help "
                         "on an otherwise idle machine with large batches)")
     modes = p.add_mutually_exclusive_group()
-    modes.add_argument("--study", choices=["paper"], default=None,
-                       help="run the paper study instead (see below)")
+    modes.add_argument("--study", choices=["paper", "fidelity"], default=None,
+                       help="run a study instead (see below): paper = the paper's study "
+                            "(reports/paper), fidelity = which reconstruction choices move the agreement "
+                            "with the paper's Table 3 (reports/fidelity)")
     modes.add_argument("--sweep", choices=list(SWEEPS), default=None,
                        help="run a robustness sweep instead (see below)")
     modes.add_argument("--tune", default=None, metavar="CONTROLLER",
@@ -158,6 +169,13 @@ def main(argv: list[str] | None = None) -> int:
 
         out = run_paper_study(args.out or REPORTS / "paper", seed=args.seed or 0, plots=not args.no_plots,
                               progress=None)
+        print(f"wrote {out} in {time.perf_counter() - start:.1f} s")
+        return 0
+    if args.study == "fidelity":
+        from ffsm_lab.paper.fidelity_report import run_fidelity_study
+
+        out = run_fidelity_study(args.out or REPORTS / "fidelity", seed=args.seed or 0,
+                                 plots=not args.no_plots, progress=None, duration=args.duration)
         print(f"wrote {out} in {time.perf_counter() - start:.1f} s")
         return 0
     out = args.out

@@ -6,6 +6,7 @@ own Agg canvas, saved as a small PNG (8 x 6 in at 100 dpi by default).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
@@ -215,4 +216,107 @@ def plot_surface_study(t: np.ndarray, errors: Mapping[str, np.ndarray], signal: 
     ax_s.set_xlabel("time t [s]")
     ax_s.grid(alpha=0.3)
     _legend_and_title(fig, ax, title)
+    return save(fig, path)
+
+
+def plot_agreement(names: Sequence[str], groups: Sequence[str], log_gaps: Sequence[float],
+                   rankings: Sequence[int], path: str | Path, ranking_cells: int = 9,
+                   thresholds: Mapping[str, float] | None = None, title: str = "",
+                   fixed_colors: Mapping[str, str] | None = None) -> Path:
+    """Two bar panels per variant: its log gap and its ranking against a published table.
+
+    The first entry is the reference variant (the defaults); its values are drawn as solid vertical
+    lines. Bars are coloured by group (the choice varied); a non-finite log gap is marked ``inf``.
+
+    Args:
+        names: variant names, top to bottom.
+        groups: the group of each variant (legend entries, in order of first appearance).
+        fixed_colors: group -> colour for some groups (e.g. the defaults); the others take the
+            colour cycle without its grey.
+        log_gaps: RMS of ``ln(ours / paper)`` [-] per variant.
+        rankings: cells where the proposed method is lowest, per variant.
+        path: PNG file to write.
+        ranking_cells: the number of ranked cells (the x-axis end of the ranking panel).
+        thresholds: label -> log gap drawn as a dashed vertical line (e.g. half the default's).
+        title: figure title.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
+
+    count = len(names)
+    fig = Figure(figsize=(FIGSIZE[0] * 1.25, max(4.0, 0.26 * count + 1.8)), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_gap, ax_rank = fig.subplots(1, 2, sharey=True, gridspec_kw={"width_ratios": (3, 2)})
+    cycle = [f"C{k}" for k in range(10) if k != 7]  # C7 is grey: kept for fixed colours
+    fixed = dict(fixed_colors or {})
+    free = [g for g in dict.fromkeys(groups) if g not in fixed]
+    palette = {g: fixed.get(g) or cycle[free.index(g) % len(cycle)] for g in dict.fromkeys(groups)}
+    y = np.arange(count)
+    finite = [g for g in log_gaps if np.isfinite(g)]
+    top = 1.1 * max(finite) if finite else 1.0
+    gaps = [g if np.isfinite(g) else top for g in log_gaps]
+    colors = [palette[g] for g in groups]
+    ax_gap.barh(y, gaps, color=colors, height=0.7)
+    ax_rank.barh(y, rankings, color=colors, height=0.7)
+    for k, (g, r) in enumerate(zip(log_gaps, rankings, strict=True)):
+        ax_gap.text(min(gaps[k], top), k, f" {g:.2f}" if np.isfinite(g) else " inf", va="center", fontsize=7)
+        ax_rank.text(r, k, f" {r}", va="center", fontsize=7)
+    ax_gap.axvline(gaps[0], color="black", linewidth=1.0, label=f"{names[0]}: {log_gaps[0]:.2f}")
+    for k, (label, value) in enumerate((thresholds or {}).items()):
+        ax_gap.axvline(value, color="black", linestyle=_STYLES[1 + k % (len(_STYLES) - 1)], linewidth=1.0,
+                       label=f"{label}: {value:.2f}")
+    ax_rank.axvline(rankings[0], color="black", linewidth=1.0)
+    ax_gap.set_yticks(y, names, fontsize=8)
+    ax_gap.invert_yaxis()
+    ax_gap.set_xlim(0.0, top * 1.12)
+    ax_rank.set_xlim(0.0, ranking_cells + 0.8)
+    ax_rank.set_xticks(range(ranking_cells + 1))
+    ax_gap.set_xlabel("log gap: RMS over the cells of ln(ours / paper) [-]")
+    ax_rank.set_xlabel(f"ranking: TD-LnSMC lowest [cells of {ranking_cells}]")
+    ax_gap.set_title("log gap (0 = the published values)", fontsize=9, loc="left")
+    ax_rank.set_title(f"ranking (the paper: {ranking_cells} of {ranking_cells})", fontsize=9, loc="left")
+    for a in (ax_gap, ax_rank):
+        a.grid(axis="x", alpha=0.3)
+    handles = [Patch(color=c, label=g) for g, c in palette.items()]
+    line_handles, line_labels = ax_gap.get_legend_handles_labels()
+    fig.suptitle(title, fontsize=11)
+    fig.legend([*handles, *line_handles], [*palette, *line_labels], loc="outside lower center",
+               ncol=min(len(handles) + len(line_handles), 5), fontsize=8, frameon=False)
+    return save(fig, path)
+
+
+def plot_log_ratios(panels: Mapping[str, np.ndarray], rows: Sequence[str], columns: Sequence[str],
+                    path: str | Path, title: str = "") -> Path:
+    """Heat maps of ``ln(ours / paper)`` per cell, one panel per variant, each cell labelled with the ratio.
+
+    Args:
+        panels: panel title -> ``ln(ours / paper)`` [-], ``(len(rows), len(columns))`` (non-finite: grey).
+        rows: row labels (the methods).
+        columns: column labels (metric and joint).
+        path: PNG file to write.
+        title: figure title.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(FIGSIZE[0] * 1.25, 2.3 * len(panels) + 1.0), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(len(panels), 1, squeeze=False)[:, 0]
+    finite = np.concatenate([v[np.isfinite(v)] for v in panels.values()] + [np.zeros(1)])
+    limit = max(float(np.max(np.abs(finite))), 0.1)
+    image = None
+    for ax, (name, values) in zip(axes, panels.items(), strict=True):
+        masked = np.ma.masked_invalid(values)
+        image = ax.imshow(masked, cmap="RdBu_r", vmin=-limit, vmax=limit, aspect="auto")
+        for (i, j), v in np.ndenumerate(values):
+            text = (f"{np.exp(v):.2f}" if abs(v) < math.log(100.0) else f"{np.exp(v):.1e}") \
+                if np.isfinite(v) else "n/a"
+            ax.text(j, i, text, ha="center", va="center", fontsize=7,
+                    color="white" if np.isfinite(v) and abs(v) > 0.6 * limit else "black")
+        ax.set_yticks(range(len(rows)), rows, fontsize=8)
+        ax.set_xticks(range(len(columns)), columns, fontsize=8)
+        ax.set_title(f"{name}: ours / paper in each cell", fontsize=9, loc="left")
+    fig.colorbar(image, ax=list(axes), label="ln(ours / paper) [-]", shrink=0.9)
+    fig.suptitle(title, fontsize=11)
     return save(fig, path)

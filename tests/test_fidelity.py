@@ -1,4 +1,4 @@
-"""The reconstruction choices as parameters, and the agreement figures with Table 3.
+"""The reconstruction choices as parameters, the agreement figures with Table 3, and the fidelity study.
 
 Each law is checked against its derivation: the disturbance's sign and time base against its formula,
 the norm reading of the logarithmic surface against a finite-difference derivative of ``S``, the
@@ -18,7 +18,16 @@ from ffsm_gym.env import FFSMTrackEnv
 from ffsm_gym.metrics import MetricRow
 from ffsm_gym.params import ChainParams, Disturbance
 from ffsm_gym.scenarios import reference
-from ffsm_lab.paper.agreement import PublishedTable, agreement, load_table3, ours_from_rows
+from ffsm_lab.paper import fidelity
+from ffsm_lab.paper.agreement import (
+    Agreement,
+    PublishedTable,
+    agreement,
+    load_table3,
+    ours_from_rows,
+)
+from ffsm_lab.paper.fidelity import DEFAULT, Variant, VariantResult, pair_variants
+from ffsm_lab.records import read_metrics_csv, select
 
 BETA, K1, K2 = 0.925, 12.445, 0.485  # table 2
 
@@ -257,3 +266,52 @@ def test_ours_from_rows_takes_the_paper_convention_full_window_and_skips_diverge
     ours = ours_from_rows(rows, t3)
     assert ours["tdlnsmc"]["ISE"][0] == 4.0
     assert math.isnan(ours["tdlnsmc"]["ISE"][1]) and math.isnan(ours["lsmc"]["IAE"][0])
+
+
+# ------------------------------------------------------------------------------------------------
+# The fidelity study (ffsm_lab.paper.fidelity)
+# ------------------------------------------------------------------------------------------------
+def test_variants_combine_and_refuse_clashes():
+    a = next(v for v in fidelity.SINGLES if v.name == "delay-5ms")
+    b = next(v for v in fidelity.SINGLES if v.name == "k4-fir")
+    c = next(v for v in fidelity.SINGLES if v.name == "d-right")
+    pair = a.combine(b).combine(c)
+    assert pair.options_for("tdlnsmc") == {"delay": 5, "delay_form": "fir"}
+    assert pair.env_kwargs()["disturbance"] == Disturbance(side="right")
+    assert pair.options_for("lsmc") == {}
+    with pytest.raises(ValueError, match="delay"):
+        a.combine(next(v for v in fidelity.SINGLES if v.name == "delay-10ms"))
+
+
+def _result(name, choice, gap, ranking):
+    return VariantResult(Variant(name, choice, name, env_items=((name, 1),)), (),
+                         Agreement(gap, ranking, 9, (), ()))
+
+
+def test_pair_rule_keeps_per_axis_the_lowest_gap_and_the_highest_ranking_mover():
+    default = _result("default", "default", 1.0, 7)
+    singles = [_result("a1", "A", 0.5, 7), _result("a2", "A", 2.0, 9), _result("a3", "A", 0.95, 7),
+               _result("b1", "B", 1.3, 7), _result("c1", "C", 1.05, 7)]  # a3, c1 do not move
+    names = [v.name for v in pair_variants(singles, default)]
+    assert names == ["a1 + b1", "a2 + b1"]
+
+
+def test_short_fidelity_study_writes_its_report(tmp_path, evaluate_cli):
+    out = tmp_path / "fidelity"
+    assert evaluate_cli.main(["--study", "fidelity", "--out", str(out), "--duration", "0.3"]) == 0
+    readme = (out / "README.md").read_text()
+    assert fidelity.COMMAND in readme
+    for name in ("default", *(v.name for v in fidelity.SINGLES)):
+        assert f"| {name} |" in readme
+    assert "## Pairs of choices" in readme and "## Reconstruction presets" in readme
+    for figure in ("agreement", "cells"):
+        assert f"figures/{figure}.png" in readme and (out / "figures" / f"{figure}.png").stat().st_size > 0
+    rows = read_metrics_csv(out / "metrics.csv")
+    pick = {"metric": "ISE", "convention": "paper", "joint": "q1"}
+    value = {(c, p): select(rows, case=c, policy=p, **pick)[0].value
+             for c in ("default", "delay-5ms", "rk4") for p in ("tdlnsmc", "lsmc")}
+    assert value["delay-5ms", "lsmc"] == value["default", "lsmc"]  # shared run: the delay is TD-LnSMC's
+    assert value["delay-5ms", "tdlnsmc"] != value["default", "tdlnsmc"]
+    assert value["rk4", "lsmc"] != value["default", "lsmc"]
+    assert [p.name for p in tmp_path.iterdir()] == ["fidelity"]
+    assert DEFAULT.name == "default"
