@@ -1,29 +1,21 @@
-"""Shared test helpers: the repository's scripts as modules, and the no-skip rule of CI.
+"""Shared test fixtures (the repository's scripts as modules) and the no-skip rule of CI.
 
 With ``FFSM_FAIL_ON_SKIP=1`` (``.ci/run`` sets it, with every extra installed) a skipped test fails the
-run: a skip there hides a broken module, not a missing optional package.
+run: a skip there hides a broken module, not a missing optional package. Tests skip only on a missing
+third-party package (``pytest.importorskip("mujoco")``); a project module that does not import fails.
+Plain helpers shared by the test modules are in ``support.py``.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import os
-from pathlib import Path
 from types import ModuleType
 
 import pytest
+from support import load_script
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def load_script(name: str) -> ModuleType:
-    """Import a script of the repository root (``evaluate``, ``train``) by path."""
-    path = ROOT / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(f"_script_{name}", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+#: pytester runs the check of the no-skip hook itself (tests/test_suite.py).
+pytest_plugins = ["pytester"]
 
 
 @pytest.fixture(scope="session")
@@ -34,7 +26,8 @@ def evaluate_cli() -> ModuleType:
 
 @pytest.fixture(scope="session")
 def train_cli() -> ModuleType:
-    """``train.py`` as a module."""
+    """``train.py`` as a module (it needs PyYAML, of the ``rl`` extra)."""
+    pytest.importorskip("yaml")
     return load_script("train")
 
 

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 import pytest
+from support import plant_rollout
 
 from ffsm_gym import dynamics
 from ffsm_gym.dynamics import ChainModel
@@ -42,15 +43,7 @@ def random_states(seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
 def rollout_ours(params: ChainParams, dt: float, integrator: str) -> tuple[np.ndarray, np.ndarray]:
     """Our plant (ideal, no disturbance) from ``(Q0, QDOT0)``: ``(q, qdot)`` at every step, ``(N+1, 3)``."""
     _, plant = dynamics.make_plant(params, None, None)
-    steps = round(DURATION / dt)
-    q, qd = Q0[None].copy(), QDOT0[None].copy()
-    qs, qds = [q[0]], [qd[0]]
-    for k in range(steps):
-        t = k * dt
-        q, qd = dynamics.step(plant, q, qd, torque(t)[None], np.array([t]), dt, integrator)
-        qs.append(q[0])
-        qds.append(qd[0])
-    return np.array(qs), np.array(qds)
+    return plant_rollout(plant, Q0, QDOT0, torque, dt, DURATION, integrator, record=True)
 
 
 def rollout_mujoco(params: ChainParams, dt: float, integrator: str) -> dict[str, np.ndarray]:
