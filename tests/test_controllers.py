@@ -2,28 +2,25 @@
 
 Layers: each control law against a torque computed by hand (numpy, in the test) from the nominal
 model's ``M(q)`` and ``C(q, qdot) qdot``; the memories (TD surface recursion, GL history) and their
-resets; gains, presets and validation; the batch contract of ``predict``; closed-loop stability on
-the ideal plant.
-
-Closed-loop bounds were set from measurements (20 s, ideal plant, paper-high gains, explicit Euler
-at 1 ms, final max_j |e_j|): time-varying TD-LnSMC 2.4e-5, LnSMC 4.3e-5, LSMC 6.8e-5 rad (a residual
-of the 1 ms zero-order hold); constant set-point <= 4e-8 rad. FOSMC with the full GL memory
-converges slowly (power-law tail of the fractional surface): 9.4e-3 rad (time-varying) and
-1.4e-2 rad (constant); with a 2 s window, 7.9e-5 and 1.0e-7 rad. Bounds carry a margin of >= 3x.
+resets; gains, presets and validation; the batch contract of ``predict``; the closed loop on the
+ideal plant against the error dynamics each law implies (derived in the section comment there, not
+measured): the steady sampling error of LSMC, LnSMC and TD-LnSMC, the float32 resolution on a
+set-point, and FOSMC's whole error trajectory after saturation.
 """
 
+import dataclasses
 import math
 
 import gymnasium as gym
 import numpy as np
 import pytest
+import support
 
 import ffsm_gym  # noqa: F401 - registers FFSMTrack-v0
 from baselines import CONTROLLERS, make_controller
 from baselines.controllers import FOSMC, FOSMC_DEFAULT_MEMORY, LSMC, LnSMC, TDLnSMC
 from baselines.gains import PRESETS, FOSMCGains, LnSMCGains, LSMCGains, TDLnSMCGains
 from baselines.surfaces import LogarithmicSurface, TimeDelaySurface
-from ffsm_lab.rollout import run_episodes
 
 N = 3
 DT = 1e-3
@@ -282,7 +279,7 @@ def test_make_controller_presets_and_overrides(env):
     fosmc = make_controller("fosmc", env)
     assert fosmc.memory == env.unwrapped.max_steps == FOSMC_DEFAULT_MEMORY
     assert make_controller("fosmc", env, memory=2000, alpha=0.5).memory == 2000
-    with pytest.raises(AttributeError):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         ctrl.gains.k1 = 1.0  # frozen
 
 
@@ -322,40 +319,219 @@ def test_wrong_gains_type_is_rejected(model):
 
 
 # ---------------------------------------------------------------------------------------------
-# Closed loop on the ideal plant (unknown_dynamics=None, disturbance=None), paper-high gains, 20 s.
+# Closed loop on the ideal plant (unknown_dynamics=None, disturbance=None), paper-high gains.
+#
+# On the ideal plant the nominal model is the plant, so below saturation the computed-torque law makes
+# the plant's acceleration exactly qddot_k = qr_ddot_k - a_eq_k - k_reach S_k (up to the float32 rounding
+# of the observation). Explicit Euler at dt then gives, per coordinate and exactly,
+#     e_{k+1} = e_k + dt v_k + [qr_k + dt qr_dot_k - qr_{k+1}],
+#     v_{k+1} = v_k + dt (-a_eq_k - k_reach S_k) + [qr_dot_k + dt qr_ddot_k - qr_dot_{k+1}]   (v = edot),
+# whose brackets are the sampling forcing -dt^2/2 (qr_ddot, qr_dddot) + O(dt^3). Near e = 0 the
+# surfaces are linear: LSMC S = k1 e + v; LnSMC S = lam e + v with lam = beta k1 + k2 (ln(1 + k1|e|)
+# sgn e = k1 e + O(e^2)); TD-LnSMC adds S_k += k4 S_{k-1}. The steady error is that linear discrete
+# system's response to the forcing at the reference frequency (0.8 rad/s, amplitude 0.8 rad): the
+# tests below compute it and compare it with the closed loop's error, two-sided.
 
-FINAL_BOUND = {  # [rad] on max_j |e_j(20 s)|; measured values in the module docstring
-    ("time-varying", "tdlnsmc"): 3e-4, ("time-varying", "lnsmc"): 3e-4, ("time-varying", "lsmc"): 3e-4,
-    ("time-varying", "fosmc"): 3e-2,
-    ("constant", "tdlnsmc"): 1e-6, ("constant", "lnsmc"): 1e-6, ("constant", "lsmc"): 1e-6,
-    ("constant", "fosmc"): 5e-2,
-    # on the ideal plant without disturbance the time-delay estimate is only the one-step O(dt) term
-    ("time-varying", "tdlnsmc-tde"): 3e-4, ("constant", "tdlnsmc-tde"): 1e-6,
-}
-
-
-def rollout(name, env_kwargs, **overrides):
-    """One recorded 20 s episode of controller ``name`` (the project's one recorder)."""
-    result = run_episodes(lambda venv: make_controller(name, venv, **overrides), env_kwargs, 1, seed=0,
-                          progress=False)
-    return result.trajectories[0]
-
-
-@pytest.mark.parametrize("scenario", ["time-varying", "constant"])
-@pytest.mark.parametrize("name", ["tdlnsmc", "lnsmc", "lsmc", "fosmc", "tdlnsmc-tde"])
-def test_stabilizes_the_ideal_plant(scenario, name):
-    episode = rollout(name, {"scenario": scenario, "unknown_dynamics": None, "disturbance": None})
-    assert not episode.diverged
-    assert len(episode.t) == 20_001 and episode.t[-1] == pytest.approx(20.0)
-    assert np.isfinite(episode.error).all()
-    final = np.abs(episode.error[-1]).max()
-    assert final < FINAL_BOUND[scenario, name]
-    # no late growth: the last second stays within the bound too
-    assert np.abs(episode.error[-1000:]).max() < FINAL_BOUND[scenario, name]
+#: Window of the steady-state checks: the last 8 s (a full reference period, 2 pi / 0.8 = 7.85 s),
+#: 12 s after the start: the slowest closed-loop pole (LSMC's k1 = 4.84 1/s) has decayed by e^-50.
+STEADY_STEPS = 8000
 
 
+def error_dynamics(lam, k_reach, k4=0.0, dt=DT):
+    """The matrix of ``x_{k+1} = A x_k`` on ``x = (e, v, S_{k-1})`` of the linearized sampled loop."""
+    return np.array([[1.0, dt, 0.0],
+                     [-dt * k_reach * lam, 1.0 - dt * (lam + k_reach), -dt * k_reach * k4],
+                     [lam, 1.0, k4]])
+
+
+def sampling_error_amplitude(a_matrix, amplitude=support.AMPLITUDE, omega=support.FREQUENCY, dt=DT):
+    """Steady |e| driven by the sampling forcing ``-dt^2/2 (qr_ddot, qr_dddot)`` of ``a sin(w t)``.
+
+    As phasors of ``sin(w t)``: ``qr_ddot = -a w^2``, ``qr_dddot = -j a w^3``; the response is
+    ``(z I - A)^-1 f`` at ``z = exp(j w dt)``.
+    """
+    forcing = dt**2 / 2 * amplitude * omega**2 * np.array([1.0, 1j * omega, 0.0])
+    response = np.linalg.solve(np.exp(1j * omega * dt) * np.eye(3) - a_matrix, forcing)
+    return abs(response[0])
+
+
+def acceleration_to_error_gain(a_matrix, dt=DT, steps=20_000):
+    """The l1 norm of the impulse response from an acceleration input to ``e``: a peak-to-peak gain."""
+    x, total = np.array([0.0, dt, 0.0]), 0.0
+    for _ in range(steps):
+        total += abs(x[0])
+        x = a_matrix @ x
+    return total
+
+
+def linearized(name):
+    """``(lam, k_reach, k4)`` of a controller's surface near ``e = 0`` (paper-high gains)."""
+    if name == "lsmc":
+        g = LSMCGains.preset()
+        return g.k1, g.k2, 0.0
+    if name == "lnsmc":
+        g = LnSMCGains.preset()
+        return g.beta * g.k1 + g.k2, g.k3, 0.0
+    g = TDLnSMCGains.preset()  # tdlnsmc and tdlnsmc-tde
+    return g.beta * g.k1 + g.k2, g.k3, g.k4
+
+
+def tde_acceleration_bound(env, start):
+    """Largest ``|M^-1 d_hat|`` per joint [rad/s^2] of the time-delay estimate on the ideal plant.
+
+    There the estimate has nothing to find but its own one-step lag: with the torque that tracks the
+    reference, ``tau = M qr_ddot + C``, and ``M_{k-1} (qdot_k - qdot_{k-1}) / dt = tau_{k-1} - C_{k-1}``,
+    ``d_hat_k = tau_{k-1} - M_k M_{k-1}^-1 (tau_{k-1} - C_{k-1}) - C_k = O(dt)``. Evaluated along the
+    reference from step ``start``; the filter (a first-order low-pass, DC gain 1) does not increase it.
+    """
+    model = env.unwrapped.nominal_model
+    qr, qr_dot, qr_ddot, _ = support.paper_reference("time-varying", np.arange(start - 1, 20_001) * DT)
+    m, bias = model.mass_matrix(qr), model.bias(qr, qr_dot)
+    tau = np.einsum("kij,kj->ki", m, qr_ddot) + bias
+    previous_acceleration = np.linalg.solve(m[:-1], (tau - bias)[:-1, :, None])  # (qdot_k - qdot_{k-1}) / dt
+    d_hat = tau[:-1] - np.einsum("kij,kjl->kil", m[1:], previous_acceleration)[..., 0] - bias[1:]
+    return np.abs(np.linalg.solve(m[1:], d_hat[..., None])[..., 0]).max(axis=0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["tdlnsmc", "lnsmc", "lsmc", "tdlnsmc-tde"])
+def test_time_varying_error_is_the_derived_sampling_error(env, name):
+    """20 s, ideal plant: the steady error equals the sampled error dynamics' response to the reference.
+
+    Catches any change of a law's surface, reaching gain or k4 (the amplitude moves with them: LSMC
+    6.9e-5, LnSMC 4.4e-5, TD-LnSMC 2.4e-5 rad), late growth, and a sampling or reference-time error.
+    """
+    episode = support.closed_loop(name, {"unknown_dynamics": None, "disturbance": None})
+    assert not episode.diverged and len(episode.t) == 20_001 and episode.t[-1] == pytest.approx(20.0)
+    a_matrix = error_dynamics(*linearized(name))
+    predicted = sampling_error_amplitude(a_matrix)
+    peak = np.abs(episode.error[-STEADY_STEPS:]).max(axis=0)  # per joint, over a full period
+    # Tolerance: the observation is float32, so the loop tracks q and qr rounded to float32 (up to one
+    # float32 step of |q| <= 1.6 rad, 1.2e-7 rad, each); 0.1 % for the O(dt w) and O(k1 e) terms the
+    # linear model leaves out.
+    tolerance = 2 * support.float32_ulp(1.6) + 1e-3 * predicted
+    if name == "tdlnsmc-tde":  # plus the estimate's one-step lag, through the loop's peak-to-peak gain
+        tolerance = tolerance + acceleration_to_error_gain(a_matrix) * tde_acceleration_bound(
+            env, 20_001 - STEADY_STEPS)
+    np.testing.assert_array_less(np.abs(peak - predicted), tolerance)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["tdlnsmc", "lnsmc", "lsmc", "tdlnsmc-tde"])
+def test_constant_set_point_is_held_to_the_observation_resolution(name):
+    """20 s from rest at q = 0: no forcing (constant qr), so the error ends at the float32 resolution.
+
+    The controller sees ``q`` and ``qr`` rounded to float32 and drives their difference to zero: the
+    true error then lies within one float32 step of the reference (half a step from each rounding),
+    two with the loop resting one step off. The transient has decayed by e^-90 (pole 4.84 1/s, 19 s).
+    """
+    episode = support.closed_loop(name, {"scenario": "constant", "unknown_dynamics": None,
+                                         "disturbance": None})
+    assert not episode.diverged and len(episode.t) == 20_001
+    assert np.abs(episode.error[-1000:]).max() <= 2 * support.float32_ulp(support.SET_POINT)
+
+
+def binomial_weights(order, count):
+    """GL weights ``(-1)^j binom(order, j)`` from the product formula (not the library's recursion)."""
+    w = np.empty(count)
+    w[0] = 1.0
+    for j in range(1, count):
+        w[j] = w[j - 1] * (j - 1 - order) / j
+    return w
+
+
+def record_fosmc(scenario, memory, duration):
+    """One episode of FOSMC on the ideal plant: measured errors, true errors and rates, saturation."""
+    env = gym.make("FFSMTrack-v0", scenario=scenario, unknown_dynamics=None, disturbance=None,
+                   duration=duration, max_episode_steps=round(duration / DT))
+    ctrl = make_controller("fosmc", env, **({} if memory is None else {"memory": memory}))
+    obs, info = env.reset(seed=0)
+    measured, q, qdot, saturated = [], [info["q"]], [info["qdot"]], []
+    for k in range(env.unwrapped.max_steps):
+        measured.append(obs[0:3].astype(float) - obs[6:9].astype(float))  # the e the controller sees
+        action, _ = ctrl.predict(obs, episode_start=np.array([k == 0]))
+        obs, _, terminated, _, info = env.step(action)
+        assert not terminated
+        q.append(info["q"])
+        qdot.append(info["qdot"])
+        saturated.append(info["saturated"].any())
+    qr, qr_dot, _, _ = support.paper_reference(scenario, np.arange(len(q)) * DT)
+    return np.array(measured), np.array(q) - qr, np.array(qdot) - qr_dot, np.array(saturated)
+
+
+def fosmc_error_model(scenario, memory, measured, e0, v0, start, steps):
+    """The FOSMC loop's error from step ``start`` on, by the error dynamics of MODEL.md's law.
+
+    ``S = v + k2 I^a e + k1 e`` and ``eddot = -k2 D^(1-a) e - k1 v - k3 S`` with both GL sums written
+    out (binomial weights of orders ``-a`` and ``1 - a`` over the last ``memory`` samples), the
+    history before ``start`` the measured errors, then Euler with the exact reference (the recursion
+    in the section comment). Returns ``e`` at steps ``start .. steps``.
+    """
+    g = FOSMCGains.preset()
+    length = steps if memory is None else memory
+    w_int, w_der = binomial_weights(-g.alpha, length), binomial_weights(1 - g.alpha, length)
+    qr, qr_dot, qr_ddot, _ = support.paper_reference(scenario, np.arange(steps + 1) * DT)
+    history = np.zeros((steps + 1, 3))
+    history[:start] = measured[:start]
+    e, v, out = e0.copy(), v0.copy(), [e0.copy()]
+    for k in range(start, steps):
+        history[k] = e
+        past = history[max(0, k - length + 1):k + 1][::-1]  # e_k, e_{k-1}, ...
+        integral = DT**g.alpha * (w_int[:len(past)] @ past)
+        derivative = DT ** (g.alpha - 1) * (w_der[:len(past)] @ past)
+        s = v + g.k2 * integral + g.k1 * e
+        acceleration = -g.k2 * derivative - g.k1 * v - g.k3 * s
+        e, v = (e + DT * v + qr[k] + DT * qr_dot[k] - qr[k + 1],
+                v + DT * acceleration + qr_dot[k] + DT * qr_ddot[k] - qr_dot[k + 1])
+        out.append(e)
+    return np.array(out)
+
+
+def fosmc_against_its_model(scenario, memory, duration):
+    """Run FOSMC and its error model from the first step after the last saturated one."""
+    measured, error, rate, saturated = record_fosmc(scenario, memory, duration)
+    start = int(np.flatnonzero(saturated).max()) + 1 if saturated.any() else 0
+    model = fosmc_error_model(scenario, memory, measured, error[start], rate[start], start, len(saturated))
+    return error[start:], model, start
+
+
+@pytest.mark.parametrize(("scenario", "memory", "duration"), [
+    ("time-varying", None, 2.0), ("constant", 300, 2.0),
+    pytest.param("time-varying", None, 20.0, marks=pytest.mark.slow),
+    pytest.param("constant", None, 20.0, marks=pytest.mark.slow),
+    pytest.param("time-varying", 2000, 20.0, marks=pytest.mark.slow),
+])
+def test_fosmc_closed_loop_is_its_fractional_error_dynamics(scenario, memory, duration):
+    """After saturation ends, FOSMC's error is the one its law implies on the ideal plant, at every step.
+
+    The model writes the GL sums out independently (binomial weights, window): a wrong weight, order,
+    window, sign or gain of the law shows as a deviation. There is no closed form for the tail: the
+    fractional memory of the saturated start decays algebraically (FOSMC converges slowly, 9.4e-3 rad
+    after 20 s time-varying, 1.4e-2 rad constant); the model gives the values.
+    """
+    env_error, model_error, start = fosmc_against_its_model(scenario, memory, duration)
+    assert start > 0  # the episode starts saturated: the model takes over from there
+    # Tolerance: the controller sees float32 errors (one float32 step of |q| <= 1.6 rad each for q and
+    # qr), the model float64 ones; the loop tracks slow offsets one to one.
+    np.testing.assert_allclose(env_error, model_error, rtol=0, atol=2 * support.float32_ulp(1.6))
+    if memory is None and duration == 20.0:
+        # the tail decays: after the overshoot that the memory of the saturated start causes (at 4-8 s),
+        # the error envelope shrinks second by second through the last 10 s (no late growth)
+        envelope = np.abs(env_error[-10_000:]).reshape(10, 1000, 3).max(axis=(1, 2))
+        assert np.all(np.diff(envelope) < 0), envelope
+
+
+@pytest.mark.slow
 def test_short_gl_window_forgets_and_converges_fast():
-    """A 2 s GL window turns FOSMC's power-law tail into fast convergence (measured 1.0e-7 rad)."""
-    episode = rollout("fosmc", {"scenario": "constant", "unknown_dynamics": None, "disturbance": None},
-                      memory=2000)
-    assert np.abs(episode.error[-1]).max() < 1e-5
+    """A 2 s GL window removes FOSMC's power-law tail: constant set-point, 20 s, both against the model.
+
+    With the full memory the error at 20 s is the fractional tail, 1.4e-2 rad; a windowed GL sum is a
+    finite impulse response, so every mode of the loop decays exponentially and the error reaches the
+    float32 resolution (two float32 steps of the set-point, as in the constant test above).
+    """
+    final = {}
+    for memory in (None, 2000):
+        env_error, model_error, _ = fosmc_against_its_model("constant", memory, 20.0)
+        np.testing.assert_allclose(env_error, model_error, rtol=0, atol=2 * support.float32_ulp(1.6))
+        final[memory] = np.abs(model_error[-1]).max()
+    assert final[2000] <= 2 * support.float32_ulp(support.SET_POINT) < 1e-4 * final[None]
