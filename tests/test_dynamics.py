@@ -2,8 +2,9 @@
 
 import numpy as np
 import pytest
+from support import plant_rollout
 
-from ffsm_gym.dynamics import ChainModel, make_plant, step
+from ffsm_gym.dynamics import ChainModel, disturbance_torque, friction_torque, make_plant, step
 from ffsm_gym.params import Body, ChainParams, Disturbance, UnknownDynamics
 
 RNG = np.random.default_rng(1234)
@@ -79,26 +80,18 @@ def test_batched_calls_equal_single_calls():
     np.testing.assert_array_equal(model.bias(qs, vs)[7], model.bias(qs[7], vs[7]))
 
 
-def _rollout(plant, q, qdot, tau_fn, dt, duration, integrator):
-    q, qdot = q[None].copy(), qdot[None].copy()
-    for k in range(round(duration / dt)):
-        t = np.array([k * dt])
-        q, qdot = step(plant, q, qdot, np.atleast_2d(tau_fn(t[0])), t, dt, integrator)
-    return q[0], qdot[0]
-
-
 @pytest.mark.parametrize("name", ["table1", "payload"])
 def test_energy_and_angular_momentum_conserved_without_torque(name):
     model, plant = make_plant(CHAINS[name], None, None)
     q0, qdot0 = random_state(3, 7)
     e0, l0 = model.kinetic_energy(q0, qdot0), model.angular_momentum(q0, qdot0)
-    q, qdot = _rollout(plant, q0, qdot0, lambda t: np.zeros(3), 1e-3, 2.0, "rk4")
+    q, qdot = plant_rollout(plant, q0, qdot0, lambda t: np.zeros(3), 1e-3, 2.0, "rk4")
     assert abs(model.kinetic_energy(q, qdot) - e0) < 1e-9 * e0
     assert abs(model.angular_momentum(q, qdot) - l0) < 1e-9 * max(1.0, abs(l0))
     # Explicit Euler drifts, and the drift shrinks with dt (first order).
     drifts = []
     for dt in (2e-3, 1e-3):
-        q, qdot = _rollout(plant, q0, qdot0, lambda t: np.zeros(3), dt, 1.0, "euler")
+        q, qdot = plant_rollout(plant, q0, qdot0, lambda t: np.zeros(3), dt, 1.0, "euler")
         drifts.append(abs(model.kinetic_energy(q, qdot) - e0))
     assert 1.6 < drifts[0] / drifts[1] < 2.4
 
@@ -107,7 +100,7 @@ def test_internal_torques_conserve_angular_momentum():
     """Joint torques are internal: total angular momentum stays zero, the base counter-rotates."""
     model, plant = make_plant(CHAINS["table1"], None, None)
     q0, qdot0 = np.array([0.1, 0.4, -0.3]), np.zeros(3)
-    q, qdot = _rollout(plant, q0, qdot0, lambda t: np.array([0.0, 20.0 * np.sin(3 * t), -8.0]),
+    q, qdot = plant_rollout(plant, q0, qdot0, lambda t: np.array([0.0, 20.0 * np.sin(3 * t), -8.0]),
                        1e-3, 1.0, "rk4")
     assert abs(model.angular_momentum(q, qdot)) < 1e-10
 
@@ -116,7 +109,8 @@ def test_internal_torques_conserve_angular_momentum():
 def test_moving_a_joint_rotates_the_base_the_other_way(q_start):
     """A positive joint-1 torque turns link 1 one way and, by reaction, the base the other."""
     _, plant = make_plant(CHAINS["table1"], None, None)
-    _, qdot = _rollout(plant, q_start, np.zeros(3), lambda t: np.array([0.0, 10.0, 0.0]), 1e-3, 0.1, "rk4")
+    _, qdot = plant_rollout(plant, q_start, np.zeros(3), lambda t: np.array([0.0, 10.0, 0.0]), 1e-3, 0.1,
+                            "rk4")
     assert qdot[1] > 0
     assert qdot[0] < 0
 
@@ -132,9 +126,9 @@ def test_integrator_error_shrinks_at_its_order(integrator, order):
     def tau(t):
         return np.array([20.0, -15.0, 10.0])
 
-    q_ref, _ = _rollout(plant, q0, qdot0, tau, 1e-4, 0.4, "rk4")
+    q_ref, _ = plant_rollout(plant, q0, qdot0, tau, 1e-4, 0.4, "rk4")
     dts = (0.04, 0.02) if integrator == "rk4" else (4e-3, 2e-3)
-    errs = [np.abs(_rollout(plant, q0, qdot0, tau, dt, 0.4, integrator)[0] - q_ref).max() for dt in dts]
+    errs = [np.abs(plant_rollout(plant, q0, qdot0, tau, dt, 0.4, integrator)[0] - q_ref).max() for dt in dts]
     measured = np.log2(errs[0] / errs[1])
     assert order - 0.35 < measured < order + 0.5, (errs, measured)
 
@@ -145,7 +139,7 @@ def test_friction_dissipates_energy():
     q, qdot = np.zeros(3), np.array([0.0, 1.0, -1.0])
     energies = [model.kinetic_energy(q, qdot)]
     for _ in range(5):
-        q, qdot = _rollout(plant, q, qdot, lambda t: np.zeros(3), 1e-3, 0.1, "rk4")
+        q, qdot = plant_rollout(plant, q, qdot, lambda t: np.zeros(3), 1e-3, 0.1, "rk4")
         energies.append(model.kinetic_energy(q, qdot))
     assert np.all(np.diff(energies) < 0)
 
@@ -158,15 +152,72 @@ def test_unknown_dynamics_scales_the_plant():
 
 
 def test_disturbance_profile_switches_on_at_onset():
-    from ffsm_gym.dynamics import disturbance_torque
-
+    """``d(t) = [15 cos 10t, 15 sin 10t, 15 sin 10t]`` N m for ``t >= 10 s`` (MODEL.md section 2), else 0."""
     _, plant = make_plant(CHAINS["table1"], None, Disturbance())
-    before = disturbance_torque(plant.disturbance, np.array([9.999]))[0]
+    before = disturbance_torque(plant.disturbance, np.array([np.nextafter(10.0, 0.0)]))[0]
     np.testing.assert_array_equal(before, 0.0)
-    t = 12.3
-    after = disturbance_torque(plant.disturbance, np.array([t]))[0]
-    np.testing.assert_allclose(after, [15 * np.cos(10 * t), 15 * np.sin(10 * t), 15 * np.sin(10 * t)],
-                               atol=1e-12)
+    for t in (10.0, 12.3, 19.999):  # on from the onset itself: ">=", not ">"
+        after = disturbance_torque(plant.disturbance, np.array([t]))[0]
+        np.testing.assert_allclose(after, [15 * np.cos(10 * t), 15 * np.sin(10 * t), 15 * np.sin(10 * t)],
+                                   rtol=1e-13, atol=1e-13)
+
+
+def test_disturbance_onset_amplitude_frequency_phase_per_coordinate():
+    disturbance = Disturbance(amplitude=(1.0, -2.0, 3.0), frequency=(0.5, 2.0, 7.0), phase=(0.1, -1.0, 2.0),
+                              onset=(0.0, 1.0, 2.0))
+    _, plant = make_plant(CHAINS["table1"], None, disturbance)
+    for t in (0.0, 0.5, 1.0, 1.5, 2.0, 3.7):
+        expected = [a * np.sin(w * t + p) if t >= t0 else 0.0 for a, w, p, t0 in zip(
+            disturbance.amplitude, disturbance.frequency, disturbance.phase, disturbance.onset, strict=True)]
+        np.testing.assert_allclose(disturbance_torque(plant.disturbance, np.array([t]))[0], expected,
+                                   rtol=1e-13, atol=1e-15)
+
+
+def random_friction(rng, batch, n):
+    """Friction rows (viscous, Coulomb, tanh scale) ``(batch, 3, n)``, some Coulomb terms exactly zero."""
+    friction = np.stack([rng.uniform(0.0, 5.0, (batch, n)), rng.uniform(0.0, 3.0, (batch, n)),
+                         rng.uniform(1e-3, 1.0, (batch, n))], axis=1)
+    friction[0, 1, 0] = 0.0
+    return friction
+
+
+def test_friction_torque_is_the_viscous_plus_smoothed_coulomb_law():
+    """``tau_f = viscous v + coulomb tanh(v / v_c)`` (MODEL.md section 2), against the formula."""
+    rng = np.random.default_rng(11)
+    friction = random_friction(rng, 6, 3)
+    vc = friction[:, 2]
+    qdot = np.concatenate([rng.uniform(-3.0, 3.0, (3, 3)), [np.zeros(3), vc[4], -vc[5]]])  # 0 and +/- v_c
+    expected = friction[:, 0] * qdot + friction[:, 1] * np.tanh(qdot / vc)
+    np.testing.assert_allclose(friction_torque(friction, qdot), expected, rtol=1e-14, atol=1e-15)
+    # by hand: at v = v_c the Coulomb term is coulomb * tanh(1) = 0.7616 coulomb, odd in v
+    np.testing.assert_allclose(friction_torque(friction[4:5], vc[4:5]),
+                               friction[4:5, 0] * vc[4:5] + 0.7615941559557649 * friction[4:5, 1], rtol=1e-14)
+    np.testing.assert_array_equal(friction_torque(friction[3:4], np.zeros((1, 3))), 0.0)
+
+
+@pytest.mark.parametrize("name", ["table1", "three-link"])
+def test_friction_enters_the_equation_of_motion_opposing_the_rates(name):
+    """One Euler step with and without friction: the accelerations differ by ``-M(q)^-1 tau_f(qdot)``.
+
+    Masses and inertias unscaled, so friction is the only difference between the two plants. Tolerance:
+    ``(qdot_1 - qdot_0) / dt`` loses ``|qdot| eps / dt`` ~ 1e-12 rad/s^2 to cancellation.
+    """
+    chain = CHAINS[name]
+    n = chain.n_dof
+    rng = np.random.default_rng(5)
+    viscous, coulomb = rng.uniform(0.5, 4.0, n), rng.uniform(0.5, 2.0, n)
+    frictional = UnknownDynamics(1.0, 1.0, tuple(viscous), tuple(coulomb), 0.05)
+    model, plant_f = make_plant(chain, frictional, None)
+    _, plant_0 = make_plant(chain, None, None)
+    dt = 1e-3
+    for seed in range(4):
+        q, qdot = random_state(n, seed)
+        tau = rng.uniform(-20.0, 20.0, n)
+        args = (q[None], qdot[None], tau[None], np.zeros(1), dt, "euler")
+        difference = (step(plant_f, *args)[1][0] - step(plant_0, *args)[1][0]) / dt
+        tau_f = viscous * qdot + coulomb * np.tanh(qdot / 0.05)
+        np.testing.assert_allclose(difference, -np.linalg.solve(model.mass_matrix(q), tau_f),
+                                   rtol=1e-9, atol=1e-10)
 
 
 @pytest.mark.parametrize(

@@ -6,22 +6,15 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+import support
 from gymnasium.utils.env_checker import check_env
 
 import ffsm_gym  # noqa: F401  (registers the id)
 from ffsm_gym.env import FFSMTrackEnv
 from ffsm_gym.params import Disturbance, UnknownDynamics
+from ffsm_gym.randomization import Randomization
 from ffsm_gym.task import REWARD_TERMS, split_observation
-
-
-def rollout(env, seed, n_steps=200, action_seed=0):
-    obs, _ = env.reset(seed=seed)
-    rng = np.random.default_rng(action_seed)
-    out = [obs]
-    for _ in range(n_steps):
-        obs, reward, term, trunc, info = env.step(rng.uniform(-1, 1, 3).astype(np.float32))
-        out.append(np.concatenate([obs, [reward], info["q"]]))
-    return out
+from ffsm_lab.registry import CASES
 
 
 @pytest.mark.parametrize("kwargs", [{}, {"scenario": "constant", "noise_std": 0.05, "integrator": "rk4"}])
@@ -40,24 +33,30 @@ def test_registered_with_time_limit():
 
 
 def test_same_seed_same_rollout_and_different_seed_differs_with_noise():
-    a = rollout(FFSMTrackEnv(noise_std=0.05), seed=3)
-    b = rollout(FFSMTrackEnv(noise_std=0.05), seed=3)
-    c = rollout(FFSMTrackEnv(noise_std=0.05), seed=4)
+    a = support.random_action_rollout(FFSMTrackEnv(noise_std=0.05), seed=3)
+    b = support.random_action_rollout(FFSMTrackEnv(noise_std=0.05), seed=3)
+    c = support.random_action_rollout(FFSMTrackEnv(noise_std=0.05), seed=4)
     np.testing.assert_array_equal(np.concatenate(a[1:]), np.concatenate(b[1:]))
     assert not np.array_equal(np.concatenate(a[1:]), np.concatenate(c[1:]))
 
 
 def test_pickled_env_continues_identically():
-    env = FFSMTrackEnv(noise_std=0.01)
+    """A pickled copy continues with the same state, noise stream and randomized plant, step by step."""
+    env = FFSMTrackEnv(noise_std=0.01, randomization=Randomization())
     env.reset(seed=1)
     for _ in range(50):
         env.step(np.array([0.1, -0.2, 0.3], np.float32))
     clone = pickle.loads(pickle.dumps(env))
-    for _ in range(50):
-        o1, r1, *_ = env.step(np.array([0.1, 0.2, 0.3], np.float32))
-        o2, r2, *_ = clone.step(np.array([0.1, 0.2, 0.3], np.float32))
-    np.testing.assert_array_equal(o1, o2)
-    assert r1 == r2
+    rng = np.random.default_rng(0)
+    for k in range(50):
+        action = rng.uniform(-1.2, 1.2, 3).astype(np.float32)
+        o1, r1, term1, trunc1, info1 = env.step(action)
+        o2, r2, term2, trunc2, info2 = clone.step(action)
+        np.testing.assert_array_equal(o1, o2, err_msg=f"step {k}")
+        assert (r1, term1, trunc1) == (r2, term2, trunc2), k
+        assert info1.keys() == info2.keys()
+        for key in info1:
+            np.testing.assert_array_equal(info1[key], info2[key], err_msg=f"step {k}, info[{key!r}]")
 
 
 def test_observation_layout_and_reset_options():
@@ -192,13 +191,79 @@ def test_nominal_model_is_table1_without_payload_even_when_plant_carries_one():
     assert np.abs(q1 - q2).max() > 1e-4  # the payload changes the plant
 
 
-def test_ideal_plant_matches_nominal_model():
-    env = FFSMTrackEnv(unknown_dynamics=None, disturbance=None, integrator="rk4")
-    env.reset(seed=0)
-    q = env.unwrapped._q[0].copy()
-    _, _, _, _, info = env.step(np.array([0.1, 0.2, -0.1], np.float32))
-    qddot = env.nominal_model.forward_dynamics(q, np.zeros(3), np.array([50.0, 100.0, -50.0]))
-    np.testing.assert_allclose(info["qdot"], qddot * env.dt, rtol=1e-3)
+def euler_step(model, q, qdot, tau, dt):
+    """Explicit Euler on the nominal model: ``q += dt qdot``, ``qdot += dt M^-1 (tau - C qdot)``."""
+    return q + dt * qdot, qdot + dt * model.forward_dynamics(q, qdot, tau)
+
+
+def rk4_step(model, q, qdot, tau, dt):
+    """Classical RK4 (weights 1, 2, 2, 1 over 6) on ``(q, qdot)`` with ``tau`` held over the step."""
+    def f(x):
+        return np.concatenate([x[3:], model.forward_dynamics(x[:3], x[3:], tau)])
+
+    x = np.concatenate([q, qdot])
+    k1 = f(x)
+    k2 = f(x + dt / 2 * k1)
+    k3 = f(x + dt / 2 * k2)
+    k4 = f(x + dt * k3)
+    x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x[:3], x[3:]
+
+
+@pytest.mark.parametrize(("integrator", "one_step"), [("euler", euler_step), ("rk4", rk4_step)])
+def test_ideal_plant_is_the_nominal_model_integrated(integrator, one_step):
+    """Without unknown dynamics and disturbance the env integrates exactly the nominal model.
+
+    The integrators are written out here over ``nominal_model.forward_dynamics`` (checked against
+    MuJoCo in test_mujoco_oracle.py): a wrong RK4 weight or stage, a torque scale or the nominal model
+    differing from the plant shows. Tolerance: the same arithmetic in another order, rounding only.
+    """
+    env = FFSMTrackEnv(unknown_dynamics=None, disturbance=None, integrator=integrator)
+    model = env.nominal_model
+    _, info = env.reset(seed=0, options={"qdot": [0.3, -0.5, 0.8]})
+    q, qdot = info["q"], info["qdot"]
+    rng = np.random.default_rng(3)
+    for k in range(100):
+        action = rng.uniform(-0.5, 0.5, 3).astype(np.float32)
+        info = env.step(action)[4]
+        np.testing.assert_array_equal(info["tau"], action.astype(np.float64) * 500.0)
+        q, qdot = one_step(model, q, qdot, info["tau"], env.dt)
+        np.testing.assert_allclose(info["q"], q, rtol=1e-13, atol=1e-14, err_msg=f"step {k}")
+        np.testing.assert_allclose(info["qdot"], qdot, rtol=1e-12, atol=1e-13, err_msg=f"step {k}")
+    assert np.ptp(info["qdot"] - [0.3, -0.5, 0.8]) > 1e-2  # the torques really accelerated the plant
+
+
+def test_measurement_noise_has_its_std_on_q_and_qdot_only():
+    """Noise ``N(0, std^2)`` on the measured q and qdot, independent per entry; reference and t exact.
+
+    Statistics over 3000 steps x 3 joints = 9000 draws per field: the sample std of ``n`` normal
+    draws has a relative standard error ``1 / sqrt(2 n)`` = 0.75 %, the mean a standard error
+    ``std / sqrt(n)``; tolerances are 5 standard errors (a false failure once in ~3e6 runs).
+    """
+    std, steps = 0.05, 3000
+    noisy = FFSMTrackEnv(**CASES["noise"].env_kwargs())
+    clean = FFSMTrackEnv(**{**CASES["noise"].env_kwargs(), "noise_std": 0.0})
+    assert noisy.noise_std == std  # the "noise" case is std 0.05 (variance 0.0025), MODEL.md section 2
+    obs_n, info = noisy.reset(seed=5)
+    obs_c, _ = clean.reset(seed=5)
+    draws = []
+    for k in range(steps + 1):
+        true = np.concatenate([info["q"], info["qdot"]])
+        draws.append(obs_n[:6].astype(np.float64) - true)  # float32 rounding 1e-7 << std
+        np.testing.assert_array_equal(obs_n[6:], obs_c[6:], err_msg=f"step {k}")  # qr, qr_dot, qr_ddot, t
+        if k < steps:
+            action = np.array([0.01, -0.02, 0.01], np.float32)
+            obs_n, _, _, _, info = noisy.step(action)
+            obs_c, _, _, _, info_c = clean.step(action)
+            np.testing.assert_array_equal(info["q"], info_c["q"])  # the noise does not touch the plant
+    draws = np.array(draws)  # (steps + 1, 6): q0..q2, qdot0..qdot2
+    n = draws.shape[0] * 3
+    for field in (draws[:, :3], draws[:, 3:]):
+        assert abs(field.std() / std - 1) < 5 / np.sqrt(2 * n)
+        assert abs(field.mean()) < 5 * std / np.sqrt(n)
+    # independent entries: no correlation between any two of the six channels
+    corr = np.corrcoef(draws.T) - np.eye(6)
+    assert np.abs(corr).max() < 5 / np.sqrt(draws.shape[0])
 
 
 def test_render_rgb_array():
