@@ -1,8 +1,6 @@
 """The evaluation path: batched recorder, policies by name, atomic writers, tables, the CLI's function."""
 
 import csv
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -204,12 +202,20 @@ def test_run_evaluation_on_a_short_episode(tmp_path):
     report = ev.run_evaluation(options)
     assert [e.policy for e in report.evaluations] == [*CONTROLLERS, *(
         n for n, e in registry.policies().items() if e.kind == "learned" and e.available() is None)]
-    assert "integral (rad^2 s, rad s, rad s^2)" in report.table and "IATE q2 [rad s^2]" in report.table
-    assert (tmp_path / "run" / "metrics.csv").exists()
+    rows = [r for e in report.evaluations for r in e.rows]
+    assert report.table.endswith("\n" + tables.format_table(rows, "integral"))  # the table of those rows
+    assert tables.convention_label("integral") in report.table.splitlines()[1]
+    assert records.read_metrics_csv(tmp_path / "run" / "metrics.csv") == rows
     paper = ev.run_evaluation(ev.EvaluateOptions(scenario="noise", convention="paper", episodes=2,
                                                  env_overrides=(("duration", 0.1),)))
-    assert paper.out_dir is None and "paper (sums over 1 ms samples)" in paper.table
-    assert "2 (0)" in paper.table
+    assert paper.out_dir is None
+    rows = [r for e in paper.evaluations for r in e.rows]
+    assert report.table.splitlines()[0].startswith("time-varying:")
+    assert paper.table.splitlines()[1] == f"convention: {tables.convention_label('paper')}"
+    assert paper.table.endswith("\n" + tables.format_table(rows, "paper"))
+    for e in paper.evaluations:  # two episodes each, none diverged, 100 steps
+        assert list(e.result.steps) == [100, 100] and not e.result.diverged.any()
+        assert {r.episode for r in e.rows} == {0, 1} and {r.case for r in e.rows} == {"noise"}
 
 
 def test_unknown_names_list_the_valid_ones():
@@ -231,24 +237,16 @@ def test_residual_policy_without_a_model_names_the_missing_file(tmp_path):
         registry.make_policy("residual-ppo", env, model_path=tmp_path / "missing_model")
 
 
-def load_cli():
-    path = Path(__file__).resolve().parents[1] / "evaluate.py"
-    spec = importlib.util.spec_from_file_location("evaluate_cli", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_cli_parser_choices_and_defaults(capsys):
-    parser = load_cli().build_parser()
+def test_cli_parser_choices_and_defaults(evaluate_cli, capsys):
+    parser = evaluate_cli.build_parser()
     args = parser.parse_args([])
     assert (args.policy, args.scenario, args.episodes, args.seed, args.convention) == (
         "tdlnsmc", "time-varying", None, None, "integral")
     assert args.gains is None and args.duration is None and args.batch_size == 256
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as exc:
         parser.parse_args(["--policy", "pid"])
-    assert "residual-ppo" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
+    assert exc.value.code == 2 and "residual-ppo" in capsys.readouterr().err  # the valid choices listed
+    with pytest.raises(SystemExit) as exc:
         parser.parse_args(["--scenario", "windy"])
-    assert "low-gain" in capsys.readouterr().err
+    assert exc.value.code == 2 and "low-gain" in capsys.readouterr().err
     assert "--study paper" in parser.format_help()

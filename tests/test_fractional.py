@@ -107,12 +107,18 @@ def test_clear_with_mask_restarts_only_the_flagged_elements():
 
 
 def test_batch_shape_change_needs_full_clear():
+    """A new batch size needs ``clear()``; after it the history is empty: the first sum is ``h^-a f_0``."""
     op = ShortMemoryGL(-0.4, DT, 10)
-    op.push(np.zeros((2, 3)))
+    op.push(np.ones((2, 3)))
     with pytest.raises(ValueError, match="clear"):
         op.push(np.zeros((1, 3)))
     op.clear()
-    op.push(np.zeros((1, 3)))
+    x = np.array([[0.5, -1.0, 2.0]])
+    lower, upper = op.push(x)
+    assert lower.shape == upper.shape == (1, 3)
+    # only w_0 = 1 enters: D^-0.4 x = h^0.4 x and D^0.6 x = h^-0.6 x (nothing left of the old history)
+    np.testing.assert_allclose(lower, DT**0.4 * x, rtol=1e-14)
+    np.testing.assert_allclose(upper, DT**-0.6 * x, rtol=1e-14)
 
 
 @pytest.mark.parametrize("memory", [0, -3, 2.0, True, None])

@@ -11,7 +11,9 @@ from baselines.registry import ControllerSpec
 from baselines.surfaces import LinearSurface, SlidingSurface
 from ffsm_lab import registry
 from ffsm_lab.records import read_metrics_csv
-from ffsm_lab.sweep import run, spec
+from ffsm_lab.sweep import report as sweep_report
+from ffsm_lab.sweep import results, run, spec
+from ffsm_lab.tables import format_table
 
 TINY = spec.BaseCase(duration=0.2, onset=0.05)
 
@@ -45,10 +47,9 @@ def test_the_registry_assembles_controllers_and_learned_policies():
 def test_a_new_controller_runs_through_evaluate_py(with_half, evaluate_cli, tmp_path, capsys):
     out = tmp_path / "ev"
     assert evaluate_cli.main(["--policy", "half", "--duration", "0.2", "--out", str(out), "--no-plots"]) == 0
-    table = capsys.readouterr().out
-    assert table.splitlines()[2].split()[-1] == "half"
     rows = read_metrics_csv(out / "metrics.csv")
     assert {r.policy for r in rows} == {"half"} and len(rows) > 0
+    assert format_table(rows, "integral") in capsys.readouterr().out  # the printed table is of its rows
     assert evaluate_cli.main(["--policy", "all", "--duration", "0.2", "--out", str(tmp_path / "all"),
                               "--no-plots"]) == 0
     assert "half" in {r.policy for r in read_metrics_csv(tmp_path / "all" / "metrics.csv")}
@@ -57,6 +58,8 @@ def test_a_new_controller_runs_through_evaluate_py(with_half, evaluate_cli, tmp_
 def test_a_new_controller_is_swept_and_labelled(with_half, tmp_path):
     sweep = spec.make_sweep("tiny", {"amplitude": (15.0, 60.0)}, seeds=1, base=TINY)
     report = run.run_sweep(sweep, tmp_path, log=None, plots=False)
-    assert "half" in report.policies
-    readme = (tmp_path / "README.md").read_text()
-    assert "**Half-gain SMC**" in readme
+    assert "half" in report.policies and registry.label("half") == HalfGainSMC.label
+    stats = results.summarize(read_metrics_csv(tmp_path / "metrics.csv"), sweep)
+    assert {s.policy for s in stats} >= {"half"}
+    finding = sweep_report.policy_finding(stats, sweep, "half")  # headed by the controller's label
+    assert finding.startswith(f"**{HalfGainSMC.label}**") and finding in (tmp_path / "README.md").read_text()

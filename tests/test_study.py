@@ -7,10 +7,13 @@ import pytest
 
 from baselines.fractional import gl_apply
 from baselines.gains import FOSMCGains, LnSMCGains, LSMCGains, TDLnSMCGains
+from ffsm_gym.metrics import CONVENTIONS
 from ffsm_lab.paper import run as paper_run
 from ffsm_lab.paper import study
 from ffsm_lab.paper import surfaces as surface_study
+from ffsm_lab.records import read_metrics_csv
 from ffsm_lab.rollout import Trajectory
+from ffsm_lab.tables import convention_label
 
 K1 = LSMCGains.preset("paper-high").k1
 
@@ -79,13 +82,19 @@ def test_equivalent_gain_is_the_steady_time_delay_gain():
     assert (g["k1"], g["k2"], g["beta"]) == (12.445, 0.485, 0.925)
 
 
+@pytest.mark.slow
 def test_short_paper_study_writes_the_report(tmp_path):
     out = paper_run.run_paper_study(tmp_path / "paper", duration=0.3, noise_episodes=2, plots=True)
     readme = (out / "README.md").read_text()
     assert study.COMMAND in readme
-    assert "integral (rad^2 s, rad s, rad s^2)" in readme and "paper (sums over 1 ms samples)" in readme
+    for convention in CONVENTIONS:  # both conventions, each under its own heading (never mixed)
+        assert f"Tracking, **{convention_label(convention)}**, window full:" in readme
     for figure in ("time-varying_angles", "constant_torques", "noise_errors", "sweep_k4", "surfaces_sine"):
         assert f"figures/{figure}.png" in readme
         assert (out / "figures" / f"{figure}.png").stat().st_size > 0
-    assert (out / "metrics.csv").exists()
+    rows = read_metrics_csv(out / "metrics.csv")
+    assert {"tdlnsmc", "lnsmc", "lsmc", "fosmc"} <= {r.policy for r in rows}
+    assert {"time-varying", "constant", "noise"} <= {r.case for r in rows}
+    assert {r.convention for r in rows} == {*CONVENTIONS, "-"}
+    assert {r.episode for r in rows if r.case == "noise"} == {0, 1}  # noise_episodes=2
     assert [p.name for p in tmp_path.iterdir()] == ["paper"]

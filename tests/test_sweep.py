@@ -2,15 +2,15 @@
 
 import csv
 import dataclasses
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from baselines import CONTROLLERS
 from ffsm_gym.task import DivergenceBounds
+from ffsm_lab.records import read_metrics_csv
+from ffsm_lab.sweep import report as sweep_report
 from ffsm_lab.sweep import results, run, spec
 
 #: Short episodes with the disturbance on early, so that tiny sweeps still see it.
@@ -19,12 +19,12 @@ POLICIES = ("tdlnsmc", "lsmc")
 REQUIRED = {"case", "policy", "seed", "joint", "metric", "convention", "window", "value", "diverged"}
 
 
-def load_cli():
-    path = Path(__file__).resolve().parents[1] / "evaluate.py"
-    spec = importlib.util.spec_from_file_location("evaluate_cli_sweep", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def readme_parts(out, sweep, policies):
+    """The README's generated parts, rebuilt from the summary of ``out/metrics.csv`` (structured values)."""
+    stats = results.summarize(read_metrics_csv(out / "metrics.csv"), sweep)
+    return ([sweep_report.policy_finding(stats, sweep, p) for p in policies]
+            + [sweep_report.axis_table(stats, sweep, a) for a in sweep.axes]
+            + [sweep_report.base_table(stats, sweep)])
 
 
 def tiny_sweep(axes=None, seeds=1, base=TINY):
@@ -50,6 +50,20 @@ def counter(monkeypatch):
     return calls
 
 
+def interrupt_after(monkeypatch, finished):
+    """Make the sweep's evaluation raise ``KeyboardInterrupt`` (Ctrl-C) once ``finished`` points are done."""
+    real, calls = run.evaluate_point, []
+
+    def evaluate_then_interrupt(*args, **kwargs):
+        calls.append(args[0])
+        if len(calls) > finished:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(run, "evaluate_point", evaluate_then_interrupt)
+    return real
+
+
 def test_tiny_sweep_writes_tidy_csvs_figures_and_readme(tmp_path):
     report = run.run_sweep(tiny_sweep(seeds=2), tmp_path, policies=POLICIES, log=None)
     assert (report.points, report.computed, report.reused) == (4, 4, 0)
@@ -68,8 +82,9 @@ def test_tiny_sweep_writes_tidy_csvs_figures_and_readme(tmp_path):
     assert float(cell["mean"]) == pytest.approx(sum(iae) / 2, rel=1e-6)
     assert (tmp_path / "iae_amplitude.png").stat().st_size > 1000
     text = (tmp_path / "README.md").read_text()
-    assert "**TD-LnSMC**" in text and "**LSMC**" in text and "iae_amplitude.png" in text
-    assert "amplitude" in text and "(base)" in text
+    for part in readme_parts(tmp_path, tiny_sweep(seeds=2), POLICIES):  # built from the summary's values
+        assert part in text
+    assert "![summed IAE against amplitude](iae_amplitude.png)" in text
     assert len(list((tmp_path / "points").glob("*.csv"))) == 4
 
 
@@ -101,16 +116,7 @@ def test_damaged_point_file_is_recomputed(tmp_path, counter):
 
 
 def test_interrupted_run_keeps_finished_points_and_no_temporary_files(tmp_path, monkeypatch):
-    real = run.evaluate_point
-    calls = []
-
-    def interrupt_after_first(*args, **kwargs):
-        calls.append(args[0])
-        if len(calls) > 1:
-            raise KeyboardInterrupt
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(run, "evaluate_point", interrupt_after_first)
+    real = interrupt_after(monkeypatch, 1)
     out = tmp_path / "report"
     with pytest.raises(KeyboardInterrupt):
         run.run_sweep(tiny_sweep(), out, policies=POLICIES, log=None)
@@ -125,6 +131,29 @@ def test_interrupted_run_keeps_finished_points_and_no_temporary_files(tmp_path, 
     assert (report.computed, report.reused) == (3, 1) and (out / "metrics.csv").is_file()
 
 
+@pytest.mark.parametrize("finished", [1, 3])
+def test_a_resumed_sweep_gives_the_metrics_of_an_uninterrupted_one(tmp_path, monkeypatch, finished):
+    """Interrupted after ``finished`` points and rerun: metrics.csv and summary.csv equal the straight run's.
+
+    Catches a resume that reuses a point under the wrong conditions, loses or duplicates rows, or
+    re-seeds the remaining points differently (two seeds per point, noise on: every seed differs).
+    """
+    sweep = tiny_sweep({"amplitude": (15.0, 60.0), "noise": (0.0, 0.05)}, seeds=2)
+    straight = run.run_sweep(sweep, tmp_path / "straight", policies=POLICIES, log=None, plots=False)
+    real = interrupt_after(monkeypatch, finished)
+    with pytest.raises(KeyboardInterrupt):
+        run.run_sweep(sweep, tmp_path / "resumed", policies=POLICIES, log=None, plots=False)
+    assert not (tmp_path / "resumed" / "metrics.csv").exists()
+    monkeypatch.setattr(run, "evaluate_point", real)
+    resumed = run.run_sweep(sweep, tmp_path / "resumed", policies=POLICIES, log=None, plots=False)
+    assert (resumed.points, resumed.computed + finished) == (straight.points, straight.computed)
+    for name in ("metrics.csv", "summary.csv"):
+        assert read_csv(tmp_path / "resumed" / name) == read_csv(tmp_path / "straight" / name), name
+    rows = read_csv(tmp_path / "straight" / "metrics.csv")
+    values = {float(r["value"]) for r in rows if r["metric"] == "IAE"}
+    assert len(values) > 8  # the rows are not all alike
+
+
 def test_diverging_point_is_recorded_not_raised(tmp_path):
     sweep = tiny_sweep({"amplitude": (15.0, 1e5)})
     run.run_sweep(sweep, tmp_path, policies=("tdlnsmc",), log=None,
@@ -135,8 +164,14 @@ def test_diverging_point_is_recorded_not_raised(tmp_path):
     summary = read_csv(tmp_path / "summary.csv")
     cell = next(s for s in summary if s["value"] == "100000" and s["metric"] == "IAE")
     assert (cell["seeds"], cell["diverged"], cell["mean"]) == ("1", "1", "nan")
+    stats = results.summarize(read_metrics_csv(tmp_path / "metrics.csv"), sweep)
+    stat = next(s for s in stats if s.value == "100000" and s.metric == "IAE")
+    assert (stat.seeds, stat.diverged) == (1, 1) and np.isnan(stat.mean)
+    finding = sweep_report.axis_finding(stats, sweep, sweep.axes[0], "tdlnsmc")
+    assert f"diverges at {sweep_report.show_value(sweep.axes[0], 1e5)} (1/1 seeds)" in finding
     text = (tmp_path / "README.md").read_text()
-    assert "diverges at 100000 N m (1/1 seeds)" in text and "diverged 1/1" in text
+    for part in readme_parts(tmp_path, sweep, ("tdlnsmc",)):
+        assert part in text
 
 
 @pytest.mark.parametrize(("axes", "match"), [
@@ -220,17 +255,30 @@ def test_period_of_a_loaded_agent_is_replaced():
     assert other.config == dataclasses.replace(agent.config, period=20) and agent.config.period == 10
 
 
-def test_cli_runs_a_sweep_and_rejects_bad_axes(tmp_path, monkeypatch, capsys):
+def test_cli_runs_a_sweep_and_rejects_bad_axes(tmp_path, monkeypatch, capsys, evaluate_cli):
     quick = dataclasses.replace(spec.SWEEPS["quick"], base=TINY)
     monkeypatch.setitem(spec.SWEEPS, "quick", quick)
     from agents.registry import LEARNED
     for name in list(LEARNED):  # no learned policy: the controllers only
         monkeypatch.delitem(LEARNED, name)
-    evaluate = load_cli()
-    assert evaluate.main(["--sweep", "quick", "--axes", "payload", "--out", str(tmp_path), "--no-plots"]) == 0
+    calls, real = [], run.run_sweep
+
+    def spy(sweep, out, **kwargs):
+        report = real(sweep, out, **kwargs)
+        calls.append((sweep, kwargs, report))
+        return report
+
+    monkeypatch.setattr(run, "run_sweep", spy)
+    argv = ["--sweep", "quick", "--axes", "payload", "--out", str(tmp_path), "--no-plots"]
+    assert evaluate_cli.main(argv) == 0
+    (sweep, kwargs, report), = calls
+    assert [a.name for a in sweep.axes] == ["payload"] and sweep.base == TINY and not kwargs["plots"]
+    assert kwargs["command"] == " ".join(["python", "evaluate.py", *argv])  # shown in the README
     n = 2 * len(CONTROLLERS)  # payload off and on, every controller
-    assert f"{n} points ({n} evaluated, 0 reused)" in capsys.readouterr().out
-    assert "python evaluate.py --sweep quick --axes payload" in (tmp_path / "README.md").read_text()
-    with pytest.raises(SystemExit):
-        evaluate.main(["--sweep", "quick", "--axes", "payload,sideways"])
-    assert "sideways" in capsys.readouterr().err
+    assert (report.points, report.computed, report.reused, report.policies) == (n, n, 0, tuple(CONTROLLERS))
+    assert {(r["case"], r["policy"]) for r in read_csv(tmp_path / "metrics.csv")} == {
+        (f"payload={v}", p) for v in (0, 1) for p in CONTROLLERS}
+    assert capsys.readouterr().out.startswith(f"wrote {report.out_dir}: {n} points")
+    with pytest.raises(SystemExit) as exc:
+        evaluate_cli.main(["--sweep", "quick", "--axes", "payload,sideways"])
+    assert exc.value.code == 2 and "sideways" in capsys.readouterr().err
