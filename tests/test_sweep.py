@@ -79,7 +79,8 @@ def test_tiny_sweep_writes_tidy_csvs_figures_and_readme(tmp_path):
     iae = [float(r["value"]) for r in rows
            if (r["case"], r["policy"], r["metric"]) == ("amplitude=60", "lsmc", "IAE")]
     cell = next(s for s in summary if (s["value"], s["policy"], s["metric"]) == ("60", "lsmc", "IAE"))
-    assert float(cell["mean"]) == pytest.approx(sum(iae) / 2, rel=1e-6)
+    # summary.csv holds 6 significant digits: rounding is at most half a unit of the 6th, 5e-6 relative
+    assert float(cell["mean"]) == pytest.approx(sum(iae) / 2, rel=5e-6)
     assert (tmp_path / "iae_amplitude.png").stat().st_size > 1000
     text = (tmp_path / "README.md").read_text()
     for part in readme_parts(tmp_path, tiny_sweep(seeds=2), POLICIES):  # built from the summary's values
