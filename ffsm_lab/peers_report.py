@@ -22,7 +22,7 @@ from baselines.tde import TDE_BOUND, TDE_FILTER_TIME
 from ffsm_gym.files import atomic_directory
 from ffsm_gym.metrics import MetricRow
 from ffsm_lab.evaluate import Evaluation, evaluate_policy
-from ffsm_lab.records import per_episode, write_metrics_csv
+from ffsm_lab.records import episode_ratios, mean_ratio, per_episode, write_metrics_csv
 from ffsm_lab.registry import CASES, get_policy, policies
 from ffsm_lab.stats import Interval, mean_ci
 from ffsm_lab.tables import markdown_table
@@ -87,15 +87,13 @@ def joint_table(evs: Sequence[Evaluation], base: Evaluation) -> str:
         cells = []
         for m in ("IAE", "IATE"):
             for j in joints:
-                mine, ref = per_episode(ev.rows, m, joints=(j,)), per_episode(base.rows, m, joints=(j,))
-                cells.append(f"{np.mean([mine[e] / ref[e] for e in ref if e in mine]):.3f}")
+                cells.append(f"{np.nanmean(episode_ratios(ev.rows, base.rows, m, (j,))):.3f}")
         body.append([ev.policy, *cells])
     return markdown_table(header, body)
 
 
 def _ratios(ev: Evaluation, base: Evaluation, metric: str) -> float:
-    mine, ref = _summed(ev.rows, metric), _summed(base.rows, metric)
-    return float(np.mean([mine[e] for e in ref if e in mine]) / np.mean(list(ref.values())))
+    return mean_ratio(ev.rows, base.rows, metric)
 
 
 def findings(results: Mapping[str, list[Evaluation]]) -> list[str]:

@@ -95,6 +95,30 @@ def per_episode(rows: Iterable[MetricRow], metric: str, convention: str = "integ
     return out
 
 
+def episode_ratios(rows: Iterable[MetricRow], reference: Iterable[MetricRow], metric: str,
+                   joints: Sequence[str] | None = None) -> np.ndarray:
+    """Per episode of ``reference`` (in order), ``rows``' metric over the reference's on that episode.
+
+    Both are one policy's rows on the same episodes (the same seeds); the metric is summed over
+    ``joints`` (all if ``None``), as :func:`per_episode`. NaN where ``rows`` lack the episode (diverged).
+    """
+    mine, ref = per_episode(rows, metric, joints=joints), per_episode(reference, metric, joints=joints)
+    return np.array([mine.get(e, math.nan) / ref[e] for e in sorted(ref)])
+
+
+def mean_ratio(rows: Iterable[MetricRow], reference: Iterable[MetricRow], metric: str,
+               joints: Sequence[str] | None = None) -> float:
+    """The mean of ``rows``' metric over the mean of the reference's, on the episodes both hold.
+
+    As :func:`episode_ratios`, but the ratio of the means (NaN if no episode is common).
+    """
+    mine, ref = per_episode(rows, metric, joints=joints), per_episode(reference, metric, joints=joints)
+    common = sorted(set(mine) & set(ref))
+    if not common:
+        return math.nan
+    return float(np.mean([mine[e] for e in common]) / np.mean([ref[e] for e in common]))
+
+
 def mean_per_joint(rows: Iterable[MetricRow], metric: str, convention: str = "integral",
                    window: str = "full") -> dict[str, float]:
     """Joint -> the mean of ``metric`` over the non-diverged episodes (NaN if none) of one policy's rows."""

@@ -44,7 +44,7 @@ from ffsm_gym.files import atomic_file
 from ffsm_gym.metrics import MetricRow
 from ffsm_gym.randomization import TUNING_SEED, VALIDATION_SEED, Randomization
 from ffsm_lab.backends import Backend, run_units
-from ffsm_lab.records import per_episode
+from ffsm_lab.records import episode_ratios, mean_ratio, per_episode
 from ffsm_lab.registry import make_policy
 from ffsm_lab.rollout import run_episodes
 
@@ -86,18 +86,13 @@ def relative_score(rows: Sequence[MetricRow], reference: Sequence[MetricRow]) ->
 
     Both row sets hold one policy each, their episodes numbered alike (the same seeds).
     """
-    metrics = ("IAE", "IATE", "ISE", "torque_tv")
-    mine = {m: per_episode(rows, m, include_diverged=True) for m in metrics}
-    ref = {m: per_episode(reference, m) for m in metrics}
     diverged = len({r.episode for r in rows if r.diverged})
-    if diverged or not ref["IAE"]:
+    if diverged or not per_episode(reference, "IAE"):
         return Score(DIVERGED_SCORE, math.nan, math.nan, math.nan, math.nan, max(diverged, 1))
-    episodes = sorted(ref["IAE"])
-    iae = float(np.mean([mine["IAE"][e] / ref["IAE"][e] for e in episodes]))
-    iate = float(np.mean([mine["IATE"][e] / ref["IATE"][e] for e in episodes]))
-    ise = float(np.mean([mine["ISE"][e] for e in episodes]) / np.mean([ref["ISE"][e] for e in episodes]))
-    tv = float(np.mean([mine["torque_tv"][e] for e in episodes])
-               / np.mean([ref["torque_tv"][e] for e in episodes]))
+    iae = float(np.mean(episode_ratios(rows, reference, "IAE")))
+    iate = float(np.mean(episode_ratios(rows, reference, "IATE")))
+    ise = mean_ratio(rows, reference, "ISE")
+    tv = mean_ratio(rows, reference, "torque_tv")
     return Score(0.5 * (iae + iate), iae, iate, ise, tv, 0)
 
 
