@@ -310,16 +310,19 @@ def run_residual_command(parser: argparse.ArgumentParser, args: argparse.Namespa
     """Run ``--report residual`` (see :mod:`ffsm_lab.residual_report`)."""
     if not args.runs:
         parser.error("--report residual needs --runs DIR [DIR ...] (train.py's run directories)")
-    from ffsm_lab.residual_report import run_report
+    from ffsm_lab.residual_report import run_report, splice_verdict
 
     episodes = None if args.episodes is None else {"randomized": args.episodes}
+    default = REPORTS / "residual"
     try:
-        out = run_report(args.runs, args.out or REPORTS / "residual", episodes=episodes,
-                         plots=not args.no_plots, duration=args.duration,
-                         command=shlex.join(["python", "evaluate.py", *argv]))
+        out = run_report(args.runs, args.out or default, episodes=episodes, plots=not args.no_plots,
+                         duration=args.duration, command=shlex.join(["python", "evaluate.py", *argv]))
     except (FileNotFoundError, ValueError, ImportError) as exc:
         parser.error(str(exc))
     print(f"wrote {out} in {time.perf_counter() - start:.1f} s")
+    if Path(out).resolve() == default.resolve():  # the repository's report: its verdict opens the README
+        splice_verdict(REPORTS.parent / "README.md", out)
+        print(f"updated the verdict in {REPORTS.parent / 'README.md'}")
     return 0
 
 

@@ -42,6 +42,11 @@ def test_scores_are_per_episode_ratios_of_the_summed_metric():
     mine = fake_eval("a", {"IAE": [0.5, 3.0, 4.0]})
     np.testing.assert_allclose(rr.scores(mine, ref, "IAE"), [0.5, 1.5, 1.0])  # 3 joints cancel in the ratio
     np.testing.assert_allclose(rr.scores(ref, ref, "IAE"), 1.0)
+    assert rr.mean_ratio(mine.rows, ref.rows, "IAE") == pytest.approx(7.5 / 7.0)  # the ratio of the means
+    # an episode missing from the policy's rows (diverged) is NaN in the scores, left out of the ratio
+    short = fake_eval("a", {"IAE": [0.5, 3.0]})
+    np.testing.assert_allclose(rr.scores(short, ref, "IAE"), [0.5, 1.5, np.nan])
+    assert rr.mean_ratio(short.rows, ref.rows, "IAE") == pytest.approx(3.5 / 3.0)
 
 
 def test_agent_statistics_are_the_iqm_and_the_mann_whitney_probability():
@@ -168,3 +173,21 @@ def test_a_tiny_report_from_two_real_runs(tmp_path):
     assert (out / "figures" / "learning_curves.png").stat().st_size > 0
     rows = [line.split(",")[:2] for line in (out / "metrics.csv").read_text().splitlines()[1:]]
     assert ["residual-ppo s1", "payload"] in rows and ["tdlnsmc k3=31.2", "randomized"] in rows
+
+
+def test_the_verdict_block_of_the_readme_is_replaced_and_nothing_else(tmp_path):
+    start, end = rr.VERDICT_MARKERS
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# title\n\nbefore\n{start}\nold verdict\n{end}\nafter\n")
+    report = tmp_path / "reports" / "residual"
+    (report / "figures").mkdir(parents=True)
+    (report / "verdict.md").write_text("| new | table |\n")
+    (report / "figures" / "verdict.png").write_bytes(b"png")
+    rr.splice_verdict(readme, report)
+    assert readme.read_text() == (f"# title\n\nbefore\n{start}\n| new | table |\n\n"
+                                  f"![verdict](reports/residual/figures/verdict.png)\n\n{end}\nafter\n")
+    rr.splice_verdict(readme, report)  # idempotent
+    assert readme.read_text().count("new | table") == 1
+    readme.write_text("no markers\n")
+    with pytest.raises(ValueError, match="no verdict block"):
+        rr.splice_verdict(readme, report)
