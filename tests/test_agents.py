@@ -383,3 +383,29 @@ def test_bad_hyperparameter_file_names_the_key_and_the_file(tmp_path):
     with pytest.raises(ValueError, match="FFSMResidualTDE-v0"):
         load_hyperparams(hp, "FFSMResidualTDE-v0")
     assert Path(hp).read_text().startswith("FFSMResidual-v0")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo, env_id, extra", [
+    ("ppo", "FFSMResidual-v0", "  n_steps: 64\n  batch_size: 64\n  n_epochs: 1\n"),
+    ("tqc", "FFSMResidualTDE-v0", "  learning_starts: 64\n  batch_size: 64\n  buffer_size: 1000\n"),
+])
+def test_rl_zoo3_trains_the_registered_residual_envs(tmp_path, algo, env_id, extra):
+    """rl-zoo3 as a client: its own training script, our registered id, a file in our layout."""
+    import subprocess
+    import sys
+    import zipfile
+
+    pytest.importorskip("rl_zoo3")
+    hp = tmp_path / f"{algo}.yml"
+    hp.write_text(f"{env_id}:\n  n_envs: 2\n  n_timesteps: 128\n  policy: MlpPolicy\n{extra}"
+                  "  normalize: \"{'norm_obs': True, 'norm_reward': True}\"\n"
+                  "  env_kwargs:\n    period: 10\n    randomize: true\n")
+    done = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env_id,
+                           "--gym-packages", "agents", "-conf", str(hp), "--eval-freq", "-1",
+                           "--log-folder", str(tmp_path / "logs"), "--seed", "0"],
+                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    [model] = (tmp_path / "logs" / algo).glob(f"{env_id}_*/{env_id}.zip")
+    with zipfile.ZipFile(model) as z:
+        assert "policy.pth" in z.namelist()
