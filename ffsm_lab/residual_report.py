@@ -285,6 +285,23 @@ def verdict_figure(stats: Mapping[str, Mapping[str, tuple[Interval, str]]], path
     plots.save(fig, path)
 
 
+#: The training budget of one seed (issue 11): agent steps, and wall seconds alone on the 2-core machine.
+BUDGET_STEPS: Final = 3_000_000
+BUDGET_SECONDS: Final = 900.0
+
+
+def budget_line(runs: Sequence[Run]) -> str:
+    """How many seeds kept within :data:`BUDGET_STEPS` and :data:`BUDGET_SECONDS` (``train_time.json``)."""
+    timings = [json.loads((run.path / "train_time.json").read_text()) for run in runs]
+    steps = sum(t["timesteps"] <= BUDGET_STEPS for t in timings)
+    seconds = sum(t["seconds"] <= BUDGET_SECONDS for t in timings)
+    return (f"Budget per seed: at most {BUDGET_STEPS:,} agent steps ({steps} of {len(runs)} seeds) and "
+            f"{BUDGET_SECONDS / 60:.0f} minutes alone on the 2-core machine ({seconds} of {len(runs)} seeds "
+            f"within it as recorded; largest {max(t['seconds'] for t in timings):.0f} s). The wall times are "
+            "as recorded, including whatever else ran on the machine (`train.py --seeds` trains "
+            "`--workers` seeds at once).")
+
+
 def training_table(runs: Sequence[Run]) -> str:
     """Agent steps, wall time and throughput per seed, from each run's ``train_time.json``."""
     body = []
@@ -430,7 +447,7 @@ def _readme(results: Mapping[str, Mapping[str, Evaluation]], runs: Sequence[Run]
         lines += [markdown_table(header, body, numeric=False), "",
                   "P(better than ...): rliable's probability that a seed's IATE score is lower than the "
                   "peer's, over the episodes, with its 95 % interval.", ""]
-    lines += ["## Training", "", training_table(runs), ""]
+    lines += ["## Training", "", training_table(runs), "", budget_line(runs), ""]
     lines += [f"![{Path(f).stem}]({f})" for f in figures if f.endswith("learning_curves.png")] + [""]
     for agent, info in curves.items():
         lines.append(f"- {agent}: validation return {info['final']:.0f} at {info['steps']:,} steps "

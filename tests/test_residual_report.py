@@ -191,3 +191,15 @@ def test_the_verdict_block_of_the_readme_is_replaced_and_nothing_else(tmp_path):
     readme.write_text("no markers\n")
     with pytest.raises(ValueError, match="no verdict block"):
         rr.splice_verdict(readme, report)
+
+
+def test_the_budget_line_counts_the_seeds_within_steps_and_minutes(tmp_path):
+    runs = []
+    for seed, (steps, seconds) in enumerate([(2_000_000, 650.0), (3_000_000, 900.0), (3_000_001, 1318.0)]):
+        path = tmp_path / f"s{seed}"
+        path.mkdir()
+        (path / "train_time.json").write_text(json.dumps({"timesteps": steps, "seconds": seconds}))
+        runs.append(rr.Run("residual-ppo", seed, path, {}))
+    line = rr.budget_line(runs)
+    assert "(2 of 3 seeds)" in line  # 3,000,001 steps is over the 3 M budget, 3,000,000 is within it
+    assert "(2 of 3 seeds within it as recorded; largest 1318 s)" in line  # 900 s is within 15 minutes
