@@ -272,6 +272,9 @@ def verdict_figure(stats: Mapping[str, Mapping[str, tuple[Interval, str]]], path
         entries = stats[metric]
         for k, (iv, kind) in enumerate(entries.values()):
             low, high = (iv.low, iv.high) if not math.isnan(iv.low) else (iv.value, iv.value)
+            # a percentile interval need not hold its point estimate (the IQM of few seeds): the bar
+            # then spans the interval and the estimate, never a negative length
+            low, high = min(low, iv.value), max(high, iv.value)
             ax.errorbar([k], [iv.value], yerr=[[iv.value - low], [high - iv.value]], fmt="o" if kind == "peer"
                         else "s", capsize=5, color=f"C{k}")
         ax.axhline(1.0, color="black", linewidth=0.8, linestyle="--")

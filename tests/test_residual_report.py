@@ -203,3 +203,14 @@ def test_the_budget_line_counts_the_seeds_within_steps_and_minutes(tmp_path):
     line = rr.budget_line(runs)
     assert "(2 of 3 seeds)" in line  # 3,000,001 steps is over the 3 M budget, 3,000,000 is within it
     assert "(2 of 3 seeds within it as recorded; largest 1318 s)" in line  # 900 s is within 15 minutes
+
+
+def test_the_verdict_figure_takes_an_estimate_outside_its_interval(tmp_path):
+    """A percentile interval may miss its point estimate (the IQM of few seeds); the figure still draws."""
+    pytest.importorskip("matplotlib")
+    from ffsm_lab.stats import Interval
+
+    stats = {m: {"tdlnsmc-tde": (Interval(0.8, 0.7, 0.9), "peer"),
+                 "residual-sac": (Interval(1.2, 1.25, 1.4), "agent")} for m in rr.HEADLINE}
+    rr.verdict_figure(stats, tmp_path / "verdict.png", 50)
+    assert (tmp_path / "verdict.png").stat().st_size > 0
