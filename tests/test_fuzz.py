@@ -430,6 +430,16 @@ def bad(value: Any, *names: str) -> Tagged:
     return Tagged(value, INVALID, names)
 
 
+def floats32(low: float, high: float):
+    """Finite float32 values, exactly representable and normal, as ``hnp.arrays`` of float32 needs.
+
+    Hypothesis refuses an element that float32 rounds or flushes to zero; whether a subnormal is
+    flushed depends on the process's floating-point mode, which a library loaded by an earlier test
+    may change.
+    """
+    return st.floats(low, high, width=32, allow_subnormal=False)
+
+
 ZERO_ACTIONS = [np.zeros(N, np.float32)]
 
 
@@ -459,7 +469,7 @@ ZERO_ACTIONS = [np.zeros(N, np.float32)]
          actions=ZERO_ACTIONS)  # would let a q of 1e39 rad through, inf in float32, without terminating
 @given(drawn=st.dictionaries(st.sampled_from(sorted(KEYWORDS)), st.none(), max_size=5).flatmap(
     lambda keys: st.fixed_dictionaries({k: KEYWORDS[k] for k in keys})),
-    actions=st.lists(hnp.arrays(np.float32, N, elements=floats(-1.5, 1.5).map(np.float32)), min_size=1,
+    actions=st.lists(hnp.arrays(np.float32, N, elements=floats32(-1.5, 1.5)), min_size=1,
                      max_size=4))
 def test_constructor_keywords(drawn: dict[str, Tagged], actions: list[np.ndarray]) -> None:
     RUNS["FFSMTrackEnv keywords"] += 1
@@ -502,7 +512,8 @@ def action_values(shape: tuple[int, ...]) -> st.SearchStrategy[Tagged]:
     shapes = [s for s in [(), (N,), (N - 1,), (N + 1,), (1, N), (2, N), (N, 1), (3, N), (2, 2)] if s != shape]
     return weighted(
         (2, tag(hnp.arrays(np.float64, shape, elements=finite), VALID)),
-        (1, tag(hnp.arrays(st.sampled_from([np.float32, np.float16]), shape, elements=floats(-2, 2)), VALID)),
+        (1, tag(hnp.arrays(st.sampled_from([np.float32, np.float16]), shape,
+                            elements=st.floats(-2, 2, width=16, allow_subnormal=False)), VALID)),
         (1, tag(hnp.arrays(np.int64, shape, elements=st.integers(-(2**62), 2**62)), VALID)),
         (1, tag(hnp.arrays(np.float64, shape, elements=finite).map(lambda a: a.tolist()), VALID)),
         (1, tag(poisoned(shape, finite), INVALID)),
@@ -570,7 +581,7 @@ def state_vector(bound: float) -> st.SearchStrategy[Tagged]:
     inside = floats(-bound, bound)
     return weighted(
         (3, tag(vec(inside), VALID)), (1, tag(inside, VALID)),
-        (1, tag(hnp.arrays(np.float32, N, elements=floats(-bound, bound).map(np.float32)), VALID)),
+        (1, tag(hnp.arrays(np.float32, N, elements=floats32(-bound, bound)), VALID)),
         (1, tag(vec(st.one_of(inside, NON_FINITE, floats(bound * 1.0001, 1e300))).filter(
             lambda v: not all(isinstance(x, float) and abs(x) <= bound for x in v)), INVALID)),
         (1, tag(st.lists(inside, max_size=5).filter(lambda v: len(v) != N), INVALID)),
@@ -739,7 +750,7 @@ def short_env() -> FFSMTrackEnv:
     return FFSMTrackEnv(duration=1.0)  # FOSMC's default memory is the episode: 1000 samples
 
 
-BOUNDED_OBS = hnp.arrays(np.float32, OBS_DIM, elements=floats(-1e3, 1e3).map(np.float32))
+BOUNDED_OBS = hnp.arrays(np.float32, OBS_DIM, elements=floats32(-1e3, 1e3))
 
 
 OK_LSMC = (Tagged("lsmc", VALID), Tagged("paper-high", VALID))
@@ -795,7 +806,7 @@ def observations() -> st.SearchStrategy[Tagged]:
         (1, tag(hnp.arrays(np.float32, OBS_DIM, elements=st.floats(-top, top, width=32)), WILD)),
         (1, tag(hnp.arrays(np.float32, OBS_DIM, elements=st.floats(width=32)), WILD)),
         (1, tag(st.sampled_from([(OBS_DIM - 1,), (OBS_DIM + 1,), (), (1, 1, OBS_DIM), (2, OBS_DIM - 1)])
-                .flatmap(lambda s: hnp.arrays(np.float32, s, elements=floats(-1, 1))), INVALID)),
+                .flatmap(lambda s: hnp.arrays(np.float32, s, elements=floats32(-1, 1))), INVALID)),
         (1, tag(hnp.arrays(st.sampled_from([np.complex64, np.bool_, np.dtype("U1"), np.object_]), OBS_DIM),
                 INVALID)),
         (1, tag(st.one_of(NOT_NUMBERS, st.just([[0.0] * OBS_DIM, [0.0]])), INVALID)),
