@@ -27,7 +27,7 @@ from typing import Any, Final, NamedTuple
 
 import numpy as np
 
-from ffsm_gym.files import atomic_directory
+from ffsm_gym.files import atomic_directory, atomic_file
 from ffsm_gym.params import Disturbance
 from ffsm_lab.evaluate import Evaluation, evaluate_policy
 from ffsm_lab.peers_report import Peer, peers
@@ -380,8 +380,6 @@ def splice_verdict(readme: str | Path, report_dir: str | Path) -> None:
         FileNotFoundError: if the README or the verdict is missing.
         ValueError: if the README does not hold both markers, in order.
     """
-    from ffsm_gym.files import atomic_file
-
     readme, report_dir = Path(readme), Path(report_dir)
     text = readme.read_text()
     start, end = VERDICT_MARKERS
