@@ -159,10 +159,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--write-preset", nargs="?", type=Path, const=True, default=None, metavar="PATH",
                    help="--tune: write the tuned preset (default path: baselines/tuned/)")
     p.add_argument("--backend", choices=BACKENDS, default="local",
-                   help="--sweep, --tune: where the points or trials run: local (a process pool, default), "
-                        "ray (Ray tasks), serial (this process)")
+                   help="--sweep, --tune, --report residual: where the points, trials or evaluations run: "
+                        "local (a process pool, default), ray (Ray tasks), serial (this process)")
     p.add_argument("--workers", type=positive_int, default=None,
-                   help="--sweep, --tune: processes or Ray tasks at once (default: the CPU count)")
+                   help="--sweep, --tune, --report residual: processes or Ray tasks at once "
+                        "(default: the CPU count)")
     p.add_argument("--ray-address", default=None,
                    help="--backend ray: 'auto' or ray://HOST:PORT (default: start a local Ray instance)")
     return p
@@ -316,7 +317,8 @@ def run_residual_command(parser: argparse.ArgumentParser, args: argparse.Namespa
     default = REPORTS / "residual"
     try:
         out = run_report(args.runs, args.out or default, episodes=episodes, plots=not args.no_plots,
-                         duration=args.duration, command=shlex.join(["python", "evaluate.py", *argv]))
+                         duration=args.duration, command=shlex.join(["python", "evaluate.py", *argv]),
+                         backend=_backend(parser, args))
     except (FileNotFoundError, ValueError, ImportError) as exc:
         parser.error(str(exc))
     print(f"wrote {out} in {time.perf_counter() - start:.1f} s")

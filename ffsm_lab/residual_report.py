@@ -29,6 +29,7 @@ import numpy as np
 
 from ffsm_gym.files import atomic_directory, atomic_file
 from ffsm_gym.params import Disturbance
+from ffsm_lab.backends import Backend, run_units
 from ffsm_lab.evaluate import Evaluation, evaluate_policy
 from ffsm_lab.peers_report import Peer, peers
 from ffsm_lab.records import episode_ratios, mean_ratio, write_metrics_csv
@@ -122,21 +123,43 @@ def _agent_policy(run: Run) -> str:
     return run.agent if run.agent in LEARNED else "residual-ppo"
 
 
+class _Unit(NamedTuple):
+    """One evaluation of the report: a policy (a peer or a run's model) on one case."""
+
+    case: str
+    episodes: int
+    policy: str
+    label: str
+    gains: Mapping[str, float] | None
+    model: Path | None
+    duration: float | None
+
+
+def _evaluate_unit(unit: _Unit) -> Evaluation:
+    """Evaluate one unit (module level: it runs in the backend's workers)."""
+    env = {} if unit.duration is None else {"duration": unit.duration}
+    return evaluate_policy(unit.policy, case(unit.case), unit.episodes, gains=unit.gains,
+                           model_path=unit.model, label=unit.label, env_overrides=env,
+                           keep_trajectories=(0,), progress=False)
+
+
 def evaluate_all(runs: Sequence[Run], episodes: Mapping[str, int], peer_list: Sequence[Peer],
-                 progress: bool | None = None,
-                 duration: float | None = None) -> dict[str, dict[str, Evaluation]]:
-    """Case -> label -> evaluation, for the peers and every run."""
-    env = {} if duration is None else {"duration": duration}
-    out: dict[str, dict[str, Evaluation]] = {}
-    for name, n in episodes.items():
-        c = case(name)
-        evs = {p.label: evaluate_policy(p.policy, c, n, gains=p.gains, label=p.label, env_overrides=env,
-                                        keep_trajectories=(0,), progress=progress)
-               for p in peer_list}
-        for run in runs:
-            evs[run.label] = evaluate_policy(_agent_policy(run), c, n, model_path=run.model, label=run.label,
-                                             env_overrides=env, keep_trajectories=(0,), progress=progress)
-        out[name] = evs
+                 progress: bool | None = None, duration: float | None = None,
+                 backend: Backend | None = None) -> dict[str, dict[str, Evaluation]]:
+    """Case -> label -> evaluation, for the peers and every run (peers first, then runs, in order).
+
+    Every (policy, case) pair is one unit of ``backend`` (default ``serial``); its episodes are seeded
+    by the case, so the results are the same on every backend.
+    """
+    units = [_Unit(name, n, p.policy, p.label, p.gains, None, duration)
+             for name, n in episodes.items() for p in peer_list]
+    units += [_Unit(name, n, _agent_policy(run), run.label, None, run.model, duration)
+              for name, n in episodes.items() for run in runs]
+    done = dict(run_units(_evaluate_unit, units, Backend("serial") if backend is None else backend,
+                          label="evaluations", progress=progress))
+    out: dict[str, dict[str, Evaluation]] = {name: {} for name in episodes}
+    for i, unit in enumerate(units):
+        out[unit.case][unit.label] = done[i]
     return out
 
 
@@ -321,7 +344,7 @@ def training_table(runs: Sequence[Run]) -> str:
 
 def run_report(paths: Sequence[str | Path], out_dir: str | Path, episodes: Mapping[str, int] | None = None,
                plots: bool = True, progress: bool | None = None, duration: float | None = None,
-               command: str = "") -> Path:
+               command: str = "", backend: Backend | None = None) -> Path:
     """Evaluate every run and the peers; write ``README.md``, ``metrics.csv``, figures and ``verdict.md``.
 
     Args:
@@ -332,6 +355,8 @@ def run_report(paths: Sequence[str | Path], out_dir: str | Path, episodes: Mappi
         progress: progress bars on stderr (``None``: if a tty).
         duration: episode length [s] (``None``: 20 s; shorter for tests).
         command: the command line shown in the README.
+        backend: where the evaluations run, one (policy, case) pair per unit (default ``serial``; the
+            results are the same on every backend).
     """
     runs = find_runs(paths)
     counts = {**EPISODES, **dict(episodes or {})}
@@ -339,7 +364,7 @@ def run_report(paths: Sequence[str | Path], out_dir: str | Path, episodes: Mappi
     if peer_list[0].label != REFERENCE:
         raise AssertionError(f"the first peer must be the reference {REFERENCE!r}")
     others = [p.label for p in peer_list[1:]]
-    results = evaluate_all(runs, counts, peer_list, progress, duration)
+    results = evaluate_all(runs, counts, peer_list, progress, duration, backend)
     agents = {a: [r.label for r in runs if r.agent == a] for a in dict.fromkeys(r.agent for r in runs)}
     randomized = results["randomized"]
     verdict: dict[str, dict[str, tuple[Interval, str]]] = {m: {} for m in HEADLINE}

@@ -14,6 +14,7 @@ pytest.importorskip("rliable")
 
 from ffsm_gym.metrics import MetricRow  # noqa: E402
 from ffsm_lab import residual_report as rr  # noqa: E402
+from ffsm_lab.backends import Backend  # noqa: E402
 from ffsm_lab.evaluate import Evaluation  # noqa: E402
 
 JOINTS = ("q0", "q1", "q2")
@@ -173,6 +174,10 @@ def test_a_tiny_report_from_two_real_runs(tmp_path):
     assert (out / "figures" / "learning_curves.png").stat().st_size > 0
     rows = [line.split(",")[:2] for line in (out / "metrics.csv").read_text().splitlines()[1:]]
     assert ["residual-ppo s1", "payload"] in rows and ["tdlnsmc k3=31.2", "randomized"] in rows
+    # the evaluations on a process pool (one unit per policy and case) give the same file, row for row
+    pooled = rr.run_report([tmp_path / "runs"], tmp_path / "pooled", episodes=episodes, duration=0.3,
+                           progress=False, plots=False, backend=Backend("local", workers=2))
+    assert (pooled / "metrics.csv").read_bytes() == (out / "metrics.csv").read_bytes()
 
 
 def test_the_verdict_block_of_the_readme_is_replaced_and_nothing_else(tmp_path):
