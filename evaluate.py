@@ -84,12 +84,18 @@ the classical peers (ffsm_lab.peers_report; a few minutes):
 TD-LnSMC, a raised gain, the tuned gains and time-delay estimation on the nominal, constant, held-out
 randomized and noisy cases, and the estimate's filter and bound under noise.
 
-the residual agents (ffsm_lab.residual_report; the stats extra; about ten minutes for 10 runs):
+the residual agents (ffsm_lab.residual_report; the stats extra; about ten minutes for 10 runs on one core):
   python evaluate.py --report residual --runs runs/train [runs/train_tde ...] [--out reports/residual]
 evaluates each training run's validation-selected model beside the peers on the nominal, constant,
 held-out randomized (--episodes, default 50), noisy and out-of-distribution cases; writes the
 verdict (IQM over seeds with stratified bootstrap intervals, probabilities of improvement), the
-goals seed by seed, learning curves and metrics.csv.
+goals seed by seed, learning curves and metrics.csv. Its evaluations run on --backend (one unit
+per policy and case).
+
+  python evaluate.py --archive --runs runs/train [...] [--out reports/residual/runs]
+copies what the report reads of each run (its evaluated model, config, validation curve and
+training time, about 0.2 MB) into <out>/<agent>_s<seed>/, itself a run for --report residual: the
+report then regenerates without retraining, and seeds trained at different times add up.
 
 outputs: without --out, results go to runs/evaluate/<scenario>__<policy>__s<seed>__<time>/
 (metrics.csv, trajectories.npz, figures).
@@ -147,8 +153,13 @@ def build_parser() -> argparse.ArgumentParser:
                        help="write a comparison report instead: peers = the classical peers against "
                             "TD-LnSMC (reports/peers); residual = trained agents (--runs) against the "
                             "peers (reports/residual)")
+    modes.add_argument("--archive", action="store_true",
+                       help="copy what --report residual reads of the --runs (evaluated model, config, "
+                            "validation curve, training time: about 0.2 MB a run) into --out (default "
+                            "reports/residual/runs), e.g. to keep them in the repository")
     p.add_argument("--runs", nargs="+", type=Path, default=None, metavar="DIR",
-                   help="--report residual: training run directories (train.py --out), or their parents")
+                   help="--report residual, --archive: training run directories (train.py --out), or their "
+                        "parents")
     p.add_argument("--axes", default=None,
                    help="--sweep: comma-separated subset of the axes (default: all: "
                         + ",".join(AXES) + ")")
@@ -195,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.report == "residual":
         return run_residual_command(parser, args, argv, start)
+    if args.archive:
+        return run_archive_command(parser, args)
     if args.runs is not None:
         parser.error("--runs applies to --report residual only")
     if args.study == "paper":
@@ -325,6 +338,21 @@ def run_residual_command(parser: argparse.ArgumentParser, args: argparse.Namespa
     if Path(out).resolve() == default.resolve():  # the repository's report: its verdict opens the README
         splice_verdict(REPORTS.parent / "README.md", out)
         print(f"updated the verdict in {REPORTS.parent / 'README.md'}")
+    return 0
+
+
+def run_archive_command(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    """Run ``--archive`` (:func:`ffsm_lab.residual_report.archive_runs`)."""
+    if not args.runs:
+        parser.error("--archive needs --runs DIR [DIR ...] (train.py's run directories)")
+    from ffsm_lab.residual_report import archive_runs
+
+    try:
+        targets = archive_runs(args.runs, args.out or REPORTS / "residual" / "runs")
+    except (FileNotFoundError, ValueError) as exc:
+        parser.error(str(exc))
+    for target in targets:
+        print(f"archived {target}")
     return 0
 
 

@@ -113,6 +113,50 @@ def find_runs(paths: Sequence[str | Path]) -> list[Run]:
     return sorted(runs, key=lambda r: (r.agent, r.seed))
 
 
+#: What the report reads of a run besides its evaluated model directory (``best/`` or ``final/``).
+RUN_FILES: Final = ("final/config.json", "eval/evaluations.npz", "train_time.json")
+
+
+def archive_runs(paths: Sequence[str | Path], dest: str | Path) -> list[Path]:
+    """Copy what the report reads of each run into ``dest/<agent>_s<seed>/`` (about 0.2 MB a run).
+
+    The copy is itself a run for :func:`find_runs` and :func:`run_report`: the evaluated model
+    directory, the run's config, its validation curve and its training time. Checkpoints, the final
+    model (when a validation-selected one exists) and logs are left out. Each run is written
+    atomically.
+
+    Raises:
+        ValueError: from :func:`find_runs`, or naming the archived run if ``dest`` already holds that
+            agent and seed (an archived seed is never overwritten: delete it to replace it).
+        FileNotFoundError: naming a file the report needs that a run lacks.
+    """
+    import shutil
+
+    runs = find_runs(paths)
+    dest = Path(dest)
+    targets = [dest / f"{run.agent}_s{run.seed}" for run in runs]
+    for run, target in zip(runs, targets, strict=True):
+        if target.exists() and target.resolve() != run.path.resolve():
+            raise ValueError(f"{target} already holds {run.label}; delete it to archive {run.path} instead")
+        missing = [f for f in _report_files(run) if not (run.path / f).is_file()]
+        if missing:
+            raise FileNotFoundError(f"{run.path} lacks {missing}, which the report reads")
+    for run, target in zip(runs, targets, strict=True):
+        if target.exists():
+            continue  # archiving an archive: already in place
+        with atomic_directory(target, replace=True) as tmp:
+            for name in _report_files(run):
+                (tmp / name).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(run.path / name, tmp / name)
+    return targets
+
+
+def _report_files(run: Run) -> list[str]:
+    """The paths, relative to the run, of the files the report reads."""
+    model = [f"{run.model.name}/{f.name}" for f in run.model.iterdir() if f.is_file()]
+    return sorted({*RUN_FILES, *model})
+
+
 def _agent_policy(run: Run) -> str:
     """The learned policy that loads a run's model.
 
@@ -251,27 +295,48 @@ def _peer_misses(evs: Mapping[str, Evaluation], run: Run, peer: str, strict: boo
     return misses
 
 
-def learning_curves(runs: Sequence[Run], path: Path) -> dict[str, Any]:
-    """Validation return against agent steps per agent: mean over seeds and a 95 % bootstrap band."""
+def curve_data(runs: Sequence[Run]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Agent -> (agent steps, validation return per seed on those steps), from ``eval/evaluations.npz``.
+
+    Seeds may be validated on different grids (``train.py --eval-freq``) or for different lengths: the
+    common grid is the coarsest seed's, within the steps every seed covers, and each seed's mean
+    validation return is interpolated linearly onto it.
+
+    Raises:
+        ValueError: naming the runs if an agent's seeds share no validated range.
+    """
+    out = {}
+    for agent in dict.fromkeys(r.agent for r in runs):
+        mine = [r for r in runs if r.agent == agent]
+        curves = []
+        for run in mine:
+            data = np.load(run.path / "eval" / "evaluations.npz")
+            curves.append((np.asarray(data["timesteps"]), np.asarray(data["results"]).mean(axis=1)))
+        steps = np.array([])
+        if all(len(t) for t, _ in curves):
+            first, last = max(t[0] for t, _ in curves), min(t[-1] for t, _ in curves)
+            coarsest = min((t for t, _ in curves), key=len)
+            steps = coarsest[(coarsest >= first) & (coarsest <= last)]
+        if not len(steps):
+            raise ValueError(f"the validation curves of {[str(r.path) for r in mine]} share no range of "
+                             "agent steps (eval/evaluations.npz)")
+        out[agent] = (steps, np.array([np.interp(steps, t, v) for t, v in curves]))
+    return out
+
+
+def learning_curves(curves: Mapping[str, tuple[np.ndarray, np.ndarray]], path: Path) -> dict[str, Any]:
+    """Plot :func:`curve_data`: the mean over seeds and a 95 % bootstrap band per agent."""
     from ffsm_lab import plots
 
     fig, axes = plots.new_figure(1, figsize=(8.0, 4.5))
     ax = axes[0, 0]
     info: dict[str, Any] = {}
-    for k, agent in enumerate(dict.fromkeys(r.agent for r in runs)):
-        curves = []
-        for run in (r for r in runs if r.agent == agent):
-            data = np.load(run.path / "eval" / "evaluations.npz")
-            curves.append((data["timesteps"], data["results"].mean(axis=1)))
-        steps = curves[0][0]
-        for t, _ in curves:
-            steps = steps[np.isin(steps, t)]
-        values = np.array([np.interp(steps, t, v) for t, v in curves])
+    for k, (agent, (steps, values)) in enumerate(curves.items()):
         bands = [mean_ci(values[:, i], resamples=500) for i in range(len(steps))]
         mean = np.array([b.value for b in bands])
-        lo = np.array([b.low if len(curves) > 1 else b.value for b in bands])
-        hi = np.array([b.high if len(curves) > 1 else b.value for b in bands])
-        ax.plot(steps / 1e6, mean, color=f"C{k}", label=f"{agent} ({len(curves)} seeds)")
+        lo = np.array([b.low if len(values) > 1 else b.value for b in bands])
+        hi = np.array([b.high if len(values) > 1 else b.value for b in bands])
+        ax.plot(steps / 1e6, mean, color=f"C{k}", label=f"{agent} ({len(values)} seeds)")
         ax.fill_between(steps / 1e6, lo, hi, color=f"C{k}", alpha=0.2, linewidth=0)
         info[agent] = {"steps": int(steps[-1]), "final": float(mean[-1]), "best": float(mean.max())}
     ax.axhline(0.0, color="black", linewidth=0.8, linestyle="--")
@@ -364,6 +429,7 @@ def run_report(paths: Sequence[str | Path], out_dir: str | Path, episodes: Mappi
     if peer_list[0].label != REFERENCE:
         raise AssertionError(f"the first peer must be the reference {REFERENCE!r}")
     others = [p.label for p in peer_list[1:]]
+    curves = curve_data(runs) if plots else {}  # before the evaluations: a bad run fails in seconds
     results = evaluate_all(runs, counts, peer_list, progress, duration, backend)
     agents = {a: [r.label for r in runs if r.agent == a] for a in dict.fromkeys(r.agent for r in runs)}
     randomized = results["randomized"]
@@ -379,13 +445,13 @@ def run_report(paths: Sequence[str | Path], out_dir: str | Path, episodes: Mappi
         figures = []
         if plots:
             (tmp / "figures").mkdir()
-            curves = learning_curves(runs, tmp / "figures" / "learning_curves.png")
+            curve_info = learning_curves(curves, tmp / "figures" / "learning_curves.png")
             verdict_figure(verdict, tmp / "figures" / "verdict.png", counts["randomized"])
             figures = ["figures/learning_curves.png", "figures/verdict.png"]
         else:
-            curves = {}
+            curve_info = {}
         (tmp / "verdict.md").write_text(verdict_table(verdict, agents, counts["randomized"]) + "\n")
-        (tmp / "README.md").write_text(_readme(results, runs, agents, others, verdict, curves, figures,
+        (tmp / "README.md").write_text(_readme(results, runs, agents, others, verdict, curve_info, figures,
                                                counts, command))
     return Path(out_dir)
 

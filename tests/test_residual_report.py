@@ -178,6 +178,16 @@ def test_a_tiny_report_from_two_real_runs(tmp_path):
     pooled = rr.run_report([tmp_path / "runs"], tmp_path / "pooled", episodes=episodes, duration=0.3,
                            progress=False, plots=False, backend=Backend("local", workers=2))
     assert (pooled / "metrics.csv").read_bytes() == (out / "metrics.csv").read_bytes()
+    # the archived runs are runs: the same report from them, without checkpoints or logs
+    archived = rr.archive_runs([tmp_path / "runs"], tmp_path / "archive")
+    assert [a.name for a in archived] == ["residual-ppo_s0", "residual-ppo_s1"]
+    assert not (archived[0] / "checkpoints").exists() and (archived[0] / "best" / "model.zip").is_file()
+    again = rr.run_report([tmp_path / "archive"], tmp_path / "again", episodes=episodes, duration=0.3,
+                          progress=False)
+    assert (again / "metrics.csv").read_bytes() == (out / "metrics.csv").read_bytes()
+    assert (again / "figures" / "learning_curves.png").stat().st_size > 0
+    with pytest.raises(ValueError, match="residual-ppo_s0 already holds residual-ppo s0"):
+        rr.archive_runs([tmp_path / "runs" / "ppo_s0"], tmp_path / "archive")
 
 
 def test_the_verdict_block_of_the_readme_is_replaced_and_nothing_else(tmp_path):
@@ -219,3 +229,29 @@ def test_the_verdict_figure_takes_an_estimate_outside_its_interval(tmp_path):
                  "residual-sac": (Interval(1.2, 1.25, 1.4), "agent")} for m in rr.HEADLINE}
     rr.verdict_figure(stats, tmp_path / "verdict.png", 50)
     assert (tmp_path / "verdict.png").stat().st_size > 0
+
+
+def _validated_run(tmp_path, name: str, steps, scale: float = 1.0) -> "rr.Run":
+    """A run directory whose validation return is scale * steps / 1000 on both of its episodes."""
+    steps = np.asarray(steps)
+    (tmp_path / name / "eval").mkdir(parents=True)
+    np.savez(tmp_path / name / "eval" / "evaluations.npz", timesteps=steps,
+             results=np.stack([scale * steps / 1000.0] * 2, axis=1))
+    return rr.Run("residual-ppo", len(name), tmp_path / name, {})
+
+
+def test_seeds_validated_on_different_grids_share_the_coarsest_grid_in_their_common_range(tmp_path):
+    """train.py --eval-freq 25k against 100k: the 100k grid within both ranges, each seed interpolated."""
+    fine = _validated_run(tmp_path, "fine", np.arange(1, 9) * 25_000)  # 25k .. 200k
+    coarse = _validated_run(tmp_path, "coarse_", np.array([60_000, 150_000, 250_000]), scale=2.0)
+    steps, values = rr.curve_data([fine, coarse])["residual-ppo"]
+    np.testing.assert_array_equal(steps, [60_000, 150_000])  # 250k is beyond the fine seed's last
+    # the fine seed interpolated between 50k and 75k (60), and at its own 150k point
+    np.testing.assert_allclose(values, [[60.0, 150.0], [120.0, 300.0]])
+
+
+def test_seeds_that_share_no_validated_range_are_an_error_naming_them(tmp_path):
+    early = _validated_run(tmp_path, "early", [25_000, 50_000])
+    late = _validated_run(tmp_path, "late_", [100_000, 200_000])
+    with pytest.raises(ValueError, match="early.*late_|late_.*early"):
+        rr.curve_data([early, late])
