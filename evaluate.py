@@ -209,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.archive:
         return run_archive_command(parser, args)
     if args.runs is not None:
-        parser.error("--runs applies to --report residual only")
+        parser.error("--runs applies to --report residual and --archive only")
     if args.study == "paper":
         from ffsm_lab.paper.run import run_paper_study
 

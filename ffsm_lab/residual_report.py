@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -130,25 +131,22 @@ def archive_runs(paths: Sequence[str | Path], dest: str | Path) -> list[Path]:
             agent and seed (an archived seed is never overwritten: delete it to replace it).
         FileNotFoundError: naming a file the report needs that a run lacks.
     """
-    import shutil
-
     runs = find_runs(paths)
-    dest = Path(dest)
-    targets = [dest / f"{run.agent}_s{run.seed}" for run in runs]
-    for run, target in zip(runs, targets, strict=True):
+    plan = [(run, Path(dest) / f"{run.agent}_s{run.seed}", _report_files(run)) for run in runs]
+    for run, target, files in plan:
         if target.exists() and target.resolve() != run.path.resolve():
             raise ValueError(f"{target} already holds {run.label}; delete it to archive {run.path} instead")
-        missing = [f for f in _report_files(run) if not (run.path / f).is_file()]
+        missing = [f for f in files if not (run.path / f).is_file()]
         if missing:
             raise FileNotFoundError(f"{run.path} lacks {missing}, which the report reads")
-    for run, target in zip(runs, targets, strict=True):
+    for run, target, files in plan:
         if target.exists():
             continue  # archiving an archive: already in place
         with atomic_directory(target, replace=True) as tmp:
-            for name in _report_files(run):
+            for name in files:
                 (tmp / name).parent.mkdir(parents=True, exist_ok=True)
                 shutil.copy2(run.path / name, tmp / name)
-    return targets
+    return [target for _, target, _ in plan]
 
 
 def _report_files(run: Run) -> list[str]:
