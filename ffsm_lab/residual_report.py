@@ -217,17 +217,27 @@ class AgentStat(NamedTuple):
     improvement: dict[str, Interval]  #: peer -> probability that the agent scores lower
 
 
+def seeds_text(n: int) -> str:
+    """``"1 seed"``, ``"5 seeds"``."""
+    return f"{n} seed" if n == 1 else f"{n} seeds"
+
+
 def agent_stat(results: Mapping[str, Evaluation], labels: Sequence[str], metric: str,
                peer_labels: Sequence[str]) -> AgentStat:
     """The IQM of the runs ``labels`` on one case, and their probabilities of improvement over each peer.
 
-    ``peer_labels`` are the labels of the peers in ``results``.
+    ``peer_labels`` are the labels of the peers in ``results``. The intervals come from the stratified
+    bootstrap over seeds: with a single seed there is nothing to resample, and their ends are NaN
+    ("no interval") rather than a zero-width interval that would read as certainty.
     """
     ref = results[REFERENCE]
     matrix = np.array([scores(results[label], ref, metric) for label in labels])  # (seeds, episodes)
     iqm = seed_aggregate({"agent": matrix})["agent"]
     improvement = {peer: improvement_probability(-matrix, -scores(results[peer], ref, metric)[None])
                    for peer in peer_labels}
+    if len(labels) < 2:
+        iqm = Interval(iqm.value, math.nan, math.nan)
+        improvement = {peer: Interval(iv.value, math.nan, math.nan) for peer, iv in improvement.items()}
     return AgentStat(iqm, improvement)
 
 
@@ -334,7 +344,7 @@ def learning_curves(curves: Mapping[str, tuple[np.ndarray, np.ndarray]], path: P
         mean = np.array([b.value for b in bands])
         lo = np.array([b.low if len(values) > 1 else b.value for b in bands])
         hi = np.array([b.high if len(values) > 1 else b.value for b in bands])
-        ax.plot(steps / 1e6, mean, color=f"C{k}", label=f"{agent} ({len(values)} seeds)")
+        ax.plot(steps / 1e6, mean, color=f"C{k}", label=f"{agent} ({seeds_text(len(values))})")
         ax.fill_between(steps / 1e6, lo, hi, color=f"C{k}", alpha=0.2, linewidth=0)
         info[agent] = {"steps": int(steps[-1]), "final": float(mean[-1]), "best": float(mean.max())}
     ax.axhline(0.0, color="black", linewidth=0.8, linestyle="--")
@@ -489,7 +499,7 @@ def verdict_table(verdict: Mapping[str, Mapping[str, tuple[Interval, str]]],
     body = [["tdlnsmc (the paper's TD-LnSMC)", "1", "1", "reference"]]
     for label in verdict[HEADLINE[0]]:
         kind = verdict[HEADLINE[0]][label][1]
-        what = f"IQM over {len(agents[label])} seeds" if kind == "agent" else "mean over episodes"
+        what = f"IQM over {seeds_text(len(agents[label]))}" if kind == "agent" else "mean over episodes"
         body.append([label, *(verdict[m][label][0].text(3) for m in HEADLINE), what])
     return (f"Summed IAE and IATE relative to TD-LnSMC on {n_episodes} held-out randomized episodes "
             "(lower is "
@@ -532,7 +542,7 @@ def _readme(results: Mapping[str, Mapping[str, Evaluation]], runs: Sequence[Run]
                          *("-" for _ in range(len(others) + 1))])
         for agent, labels in agents.items():
             stats = {m: agent_stat(evs, labels, m, [REFERENCE, *others]) for m in CASE_METRICS}
-            body.append([f"{agent} ({len(labels)} seeds)", *(stats[m].iqm.text(3) for m in stats),
+            body.append([f"{agent} ({seeds_text(len(labels))})", *(stats[m].iqm.text(3) for m in stats),
                          *(stats["IATE"].improvement[p].text(2) for p in [REFERENCE, *others])])
         lines += [markdown_table(header, body, numeric=False), "",
                   "P(better than ...): rliable's probability that a seed's IATE score is lower than the "

@@ -10,6 +10,7 @@ estimates, with its stratified bootstrap vectorized here.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any, Final, NamedTuple
 
@@ -29,7 +30,9 @@ class Interval(NamedTuple):
     high: float
 
     def text(self, digits: int = 3) -> str:
-        """E.g. ``0.512 [0.48, 0.55]``."""
+        """E.g. ``0.512 [0.48, 0.55]``; ``0.512 (no interval)`` when the ends are NaN."""
+        if math.isnan(self.low) or math.isnan(self.high):
+            return f"{self.value:.{digits}g} (no interval)"
         return f"{self.value:.{digits}g} [{self.low:.{digits}g}, {self.high:.{digits}g}]"
 
 

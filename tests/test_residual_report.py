@@ -72,6 +72,22 @@ def test_agent_statistics_are_the_iqm_and_the_mann_whitney_probability():
     assert stat.improvement["tdlnsmc"].value == pytest.approx((agent_scores < 1.0).mean())
 
 
+def test_a_single_seed_has_no_interval_rather_than_a_zero_width_one():
+    """The stratified bootstrap resamples seeds: one seed gives no interval, and the text says so."""
+    rng = np.random.default_rng(1)
+    ref_values = rng.uniform(1.0, 2.0, 6)
+    agent_scores = rng.uniform(0.5, 1.5, 6)
+    results = {"tdlnsmc": fake_eval("tdlnsmc", {"IATE": ref_values}),
+               "agent s0": fake_eval("agent s0", {"IATE": agent_scores * ref_values})}
+    stat = rr.agent_stat(results, ["agent s0"], "IATE", ["tdlnsmc"])
+    middle = np.sort(agent_scores)[1:5]
+    assert stat.iqm.value == pytest.approx(middle.mean())
+    assert np.isnan(stat.iqm.low) and np.isnan(stat.iqm.high)
+    assert stat.iqm.text(3) == f"{middle.mean():.3g} (no interval)"
+    assert stat.improvement["tdlnsmc"].text(2).endswith("(no interval)")
+    assert rr.seeds_text(1) == "1 seed" and rr.seeds_text(5) == "5 seeds"
+
+
 def test_the_statistics_do_not_touch_numpy_global_generator():
     np.random.seed(123)
     expected = np.random.random()
