@@ -17,6 +17,7 @@ README is generated from these numbers.
 
 from __future__ import annotations
 
+import filecmp
 import json
 import math
 import os
@@ -126,27 +127,39 @@ def archive_runs(paths: Sequence[str | Path], dest: str | Path) -> list[Path]:
     model (when a validation-selected one exists) and logs are left out. Each run is written
     atomically.
 
+    A seed already in ``dest`` with the same files, byte for byte (the same run archived again, or
+    an archive archived into itself), is left in place, so a whole output directory can be archived
+    again after more seeds finished.
+
     Raises:
         ValueError: from :func:`find_runs`, or naming the archived run if ``dest`` already holds that
-            agent and seed (an archived seed is never overwritten: delete it to replace it).
+            agent and seed with other files (an archived seed is never overwritten: delete it to
+            replace it).
         FileNotFoundError: naming a file the report needs that a run lacks.
     """
     runs = find_runs(paths)
     plan = [(run, Path(dest) / f"{run.agent}_s{run.seed}", _report_files(run)) for run in runs]
     for run, target, files in plan:
-        if target.exists() and target.resolve() != run.path.resolve():
-            raise ValueError(f"{target} already holds {run.label}; delete it to archive {run.path} instead")
         missing = [f for f in files if not (run.path / f).is_file()]
         if missing:
             raise FileNotFoundError(f"{run.path} lacks {missing}, which the report reads")
+        if target.exists() and not _same_files(run.path, target, files):
+            raise ValueError(f"{target} already holds {run.label} with other files; delete it to archive "
+                             f"{run.path} instead")
     for run, target, files in plan:
         if target.exists():
-            continue  # archiving an archive: already in place
+            continue  # already archived, byte for byte
         with atomic_directory(target, replace=True) as tmp:
             for name in files:
                 (tmp / name).parent.mkdir(parents=True, exist_ok=True)
                 shutil.copy2(run.path / name, tmp / name)
     return [target for _, target, _ in plan]
+
+
+def _same_files(source: Path, target: Path, files: Sequence[str]) -> bool:
+    """Whether ``target`` holds exactly ``files`` of ``source``, with the same bytes."""
+    held = sorted(str(f.relative_to(target)) for f in target.rglob("*") if f.is_file())
+    return held == sorted(files) and all(filecmp.cmp(source / f, target / f, shallow=False) for f in files)
 
 
 def _report_files(run: Run) -> list[str]:

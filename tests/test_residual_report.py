@@ -202,7 +202,10 @@ def test_a_tiny_report_from_two_real_runs(tmp_path):
                           progress=False)
     assert (again / "metrics.csv").read_bytes() == (out / "metrics.csv").read_bytes()
     assert (again / "figures" / "learning_curves.png").stat().st_size > 0
-    with pytest.raises(ValueError, match="residual-ppo_s0 already holds residual-ppo s0"):
+    # archiving the same runs again leaves them in place; another run of an archived seed is refused
+    assert rr.archive_runs([tmp_path / "runs"], tmp_path / "archive") == archived
+    (tmp_path / "runs" / "ppo_s0" / "train_time.json").write_text('{"seconds": 1.0}')
+    with pytest.raises(ValueError, match="residual-ppo_s0 already holds residual-ppo s0 with other files"):
         rr.archive_runs([tmp_path / "runs" / "ppo_s0"], tmp_path / "archive")
 
 
