@@ -68,6 +68,9 @@ def parse_command(argv: list[str] | None = None) -> TrainCommand:
     p.add_argument("--eval-freq", type=int, default=25_000, help="agent steps between evaluations")
     p.add_argument("--checkpoint-freq", type=int, default=50_000, help="agent steps between checkpoints")
     p.add_argument("--run-name", help="run directory name (default <env id>_<algo>_s<seed>_<time>)")
+    p.add_argument("--inline-validation", action="store_true",
+                   help="validate in the training process (SB3's EvalCallback) instead of a second "
+                        "process beside it (the same numbers)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     a = p.parse_args(argv)
     for name in ("timesteps", "n_envs", "eval_freq", "checkpoint_freq", "workers"):
@@ -95,7 +98,7 @@ def parse_command(argv: list[str] | None = None) -> TrainCommand:
     settings = TrainSettings(out=a.out, env_id=a.env_id, algo=a.algo, hyperparams=a.hyperparams,
                              timesteps=a.timesteps, seed=a.seed, n_envs=a.n_envs, resume=a.resume,
                              eval_freq=a.eval_freq, checkpoint_freq=a.checkpoint_freq, run_name=a.run_name,
-                             progress_bar=not a.no_progress)
+                             validation_worker=not a.inline_validation, progress_bar=not a.no_progress)
     return TrainCommand(settings, a.seeds, backend)
 
 

@@ -21,6 +21,7 @@ import platform
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
@@ -59,6 +60,9 @@ class TrainSettings:
     n_envs: int | None = None  #: parallel plants (default: the file's ``n_envs``)
     resume: Path | None = None  #: a checkpoint directory to continue from
     eval_freq: int = 25_000  #: [agent steps, all envs] between evaluations on the nominal case
+    #: validate in a second process beside training (:mod:`agents.validation`; the same numbers);
+    #: ``False``: in the training process, with SB3's ``EvalCallback``
+    validation_worker: bool = True
     checkpoint_freq: int = 50_000  #: [agent steps, all envs] between checkpoints
     run_name: str | None = None  #: default ``<env id>_<algo>_s<seed>_<UTC time>``
     progress_bar: bool = True  #: show SB3's progress bar
@@ -210,13 +214,22 @@ def make_envs(config: dict[str, Any], seed: int) -> tuple[Any, Any]:
     norm = config["normalize"]
     gamma = config["hyper"].get("gamma", 0.99)
     train_env = VecNormalize(VecMonitor(train_env), gamma=gamma, **norm)
+    return train_env, make_eval_env(config)
+
+
+def make_eval_env(config: dict[str, Any]) -> Any:
+    """The validation env of a run's config: one plant per validation episode, fixed seeds."""
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from agents.vec_env import ResidualVecEnv
+
+    residual, physics, scenarios = residual_setup(**config["env_kwargs"])
     episodes = config["validation"]["episodes"]
     first = config["validation"]["first_seed"]
     eval_env = ResidualVecEnv(episodes, residual, scenarios=scenarios,
                               fixed_seeds=range(first, first + episodes), **physics)
-    eval_env = VecNormalize(VecMonitor(eval_env), training=False, norm_reward=False,
-                            norm_obs=norm.get("norm_obs", True))
-    return train_env, eval_env
+    return VecNormalize(VecMonitor(eval_env), training=False, norm_reward=False,
+                        norm_obs=config["normalize"].get("norm_obs", True))
 
 
 def _callbacks(run_dir: Path, config: dict[str, Any], train_env: Any, eval_env: Any,
@@ -239,11 +252,12 @@ def _callbacks(run_dir: Path, config: dict[str, Any], train_env: Any, eval_env: 
 
         At a rollout's start the update is done and the buffer empty, so the model file, the
         pickled environments and the RNG states (:func:`resume_state`) are the whole training state.
+        Pending validations are recorded first, so the curve is complete up to the checkpoint.
         """
 
-        def __init__(self, every: int) -> None:
+        def __init__(self, every: int, before_save: Callable[[], None]) -> None:
             super().__init__()
-            self.every = every
+            self.every, self.before_save = every, before_save
 
         def _on_training_start(self) -> None:
             self.next = (self.num_timesteps // self.every + 1) * self.every
@@ -251,6 +265,7 @@ def _callbacks(run_dir: Path, config: dict[str, Any], train_env: Any, eval_env: 
         def _on_rollout_start(self) -> None:
             if self.num_timesteps >= self.next:
                 self.next += self.every
+                self.before_save()
                 save_agent(run_dir / "checkpoints" / f"step_{self.num_timesteps:09d}", self.model, train_env,
                            {**config, "num_timesteps": self.num_timesteps},
                            extra={RESUME_FILE: resume_state(train_env)})
@@ -260,13 +275,20 @@ def _callbacks(run_dir: Path, config: dict[str, Any], train_env: Any, eval_env: 
         def _on_step(self) -> bool:
             return True
 
-    n_envs = config["n_envs"]
-    evaluation = EvalCallback(eval_env, n_eval_episodes=config["validation"]["episodes"],
-                              eval_freq=max(1, settings.eval_freq // n_envs),
-                              log_path=str(run_dir / "eval"), deterministic=True, verbose=0,
-                              callback_on_new_best=SaveAgent(run_dir / "best"))
+    eval_freq = max(1, settings.eval_freq // config["n_envs"])
+    if settings.validation_worker:
+        from agents.validation import OverlappedValidation
+
+        evaluation = OverlappedValidation(run_dir, config, train_env, eval_freq)
+        drain = evaluation.drain
+    else:
+        evaluation = EvalCallback(eval_env, n_eval_episodes=config["validation"]["episodes"],
+                                  eval_freq=eval_freq, log_path=str(run_dir / "eval"), deterministic=True,
+                                  verbose=0, callback_on_new_best=SaveAgent(run_dir / "best"))
+        def drain() -> None:
+            return None
     _continue_learning_curve(evaluation, run_dir / "eval" / "evaluations.npz", config.get("num_timesteps", 0))
-    return [evaluation, Checkpoints(settings.checkpoint_freq)]
+    return [evaluation, Checkpoints(settings.checkpoint_freq, drain)]
 
 
 def _continue_learning_curve(evaluation: Any, path: Path, up_to: int) -> None:
@@ -388,17 +410,20 @@ def train(settings: TrainSettings) -> Path:
         _zero_residual(model)  # before training the agent is the base controller
     remaining = config["timesteps"] - model.num_timesteps
     start = time.perf_counter()
+    callbacks = _callbacks(run_dir, config, train_env, eval_env, settings) if remaining > 0 else []
     try:
         if remaining > 0:
-            model.learn(remaining, callback=_callbacks(run_dir, config, train_env, eval_env, settings),
-                        progress_bar=settings.progress_bar, reset_num_timesteps=settings.resume is None,
-                        tb_log_name=config["algo"])
+            model.learn(remaining, callback=callbacks, progress_bar=settings.progress_bar,
+                        reset_num_timesteps=settings.resume is None, tb_log_name=config["algo"])
     except KeyboardInterrupt:
         target = save_agent(run_dir / "checkpoints" / "interrupted", model, train_env,
                             {**config, "num_timesteps": model.num_timesteps})
         print(f"\ninterrupted at {model.num_timesteps} steps; resume with: python train.py --resume {target}",
               file=sys.stderr)
         raise
+    finally:
+        for callback in callbacks:
+            getattr(callback, "close", lambda: None)()  # the validation worker, if any
     elapsed = time.perf_counter() - start
     save_agent(run_dir / "final", model, train_env, {**config, "num_timesteps": model.num_timesteps})
     _record_time(run_dir / "train_time.json", elapsed, done, model.num_timesteps)

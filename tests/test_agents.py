@@ -265,6 +265,39 @@ def test_resume_from_a_checkpoint_equals_the_uninterrupted_run(tmp_path):
     assert any(not torch.equal(start[k], a[k]) for k in a)  # training did move them
 
 
+def test_validation_in_a_worker_equals_sb3_s_eval_callback_in_the_training_process(tmp_path):
+    """The overlapped validation gives SB3's EvalCallback's curve, best model and training, exactly."""
+    hp = tmp_path / "ppo.yml"
+    hp.write_text(TINY_HP.format(steps=384))
+    common = {"hyperparams": hp, "seed": 5, "eval_freq": 128, "checkpoint_freq": 256, "progress_bar": False}
+    inline = train(TrainSettings(out=tmp_path / "inline", run_name="run", validation_worker=False, **common))
+    worker = train(TrainSettings(out=tmp_path / "worker", run_name="run", **common))
+    a, b = np.load(inline / "eval" / "evaluations.npz"), np.load(worker / "eval" / "evaluations.npz")
+    assert sorted(a.files) == sorted(b.files) == ["ep_lengths", "results", "timesteps"]
+    for key in a.files:
+        assert a[key].dtype == b[key].dtype, key
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    assert list(b["timesteps"]) == [128, 256, 384] and len(set(b["results"].mean(axis=1))) == 3
+    for model in ("best", "final"):
+        x, y = _parameters(inline / model), _parameters(worker / model)
+        for key in x:
+            torch.testing.assert_close(x[key], y[key], rtol=0, atol=0, msg=f"{model}: {key}")
+    assert (json.loads((inline / "best" / "config.json").read_text())["num_timesteps"]
+            == json.loads((worker / "best" / "config.json").read_text())["num_timesteps"])
+    assert not any((worker / "eval" / "snapshots").iterdir())  # every snapshot validated and removed
+    # a resume from a checkpoint continues the same curve (the evaluations after it are redone)
+    import shutil
+
+    checkpoint = worker / "checkpoints" / "step_000000256"
+    copy = tmp_path / "resumed" / "run" / "checkpoints" / checkpoint.name
+    shutil.copytree(checkpoint, copy)
+    shutil.copytree(worker / "eval", copy.parent.parent / "eval")
+    resumed = train(TrainSettings(out=tmp_path / "resumed", resume=copy, **common))
+    c = np.load(resumed / "eval" / "evaluations.npz")
+    for key in a.files:
+        np.testing.assert_array_equal(c[key], b[key], err_msg=key)
+
+
 def test_policy_on_the_plain_env_equals_the_training_interface(tiny_run):
     """ResidualPolicy (1 ms, for evaluation) and ResidualTrackEnv + model (training) agree to the bit."""
     env = gym.make("FFSMTrack-v0", duration=DURATION)

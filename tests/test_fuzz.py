@@ -1000,10 +1000,10 @@ TRAIN_OPTIONS = ["--timesteps", "--seed", "--n-envs", "--out", "--resume", "--hy
 @example(argv=["--run-name", ".."])
 @example(argv=["--run-name", ""])
 @example(argv=["--out", "runs\x00"])
-@given(argv=argv_strategy(TRAIN_OPTIONS, ["--no-progress"]))
+@given(argv=argv_strategy(TRAIN_OPTIONS, ["--no-progress", "--inline-validation"]))
 def test_train_command_line(train_cli: Any, argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     RUNS["train.py argv"] += 1
-    options = [*TRAIN_OPTIONS, "--no-progress", "--help", "-h"]
+    options = [*TRAIN_OPTIONS, "--no-progress", "--inline-validation", "--help", "-h"]
     result = parse_or_usage_error(train_cli.parse_args, argv, options, capsys)
     if result is None:
         return
