@@ -96,16 +96,29 @@ class ResidualPolicy:
         return (total[0] if single else total), None
 
 
-def _algorithm(name: str, directory: Path) -> Any:
-    """The SB3 (or sb3-contrib) class of ``config.json``'s ``algo``."""
-    if name not in ALGORITHMS:
-        raise ValueError(f"{directory / 'config.json'}: unknown algo {name!r}; valid: {list(ALGORITHMS)}")
-    module, cls = ALGORITHMS[name]
+def algorithm_class(algo: str) -> Any:
+    """The learning algorithm's class (``ppo``, ``sac``, ``td3``, ``tqc``).
+
+    Raises:
+        ValueError: naming the valid algorithms for an unknown one.
+        ImportError: if its library is not installed (sb3-contrib for TQC: the ``rl-extra`` extra).
+    """
+    if algo not in ALGORITHMS:
+        raise ValueError(f"unknown algo {algo!r}; valid: {list(ALGORITHMS)}")
+    module, name = ALGORITHMS[algo]
     try:
-        return getattr(importlib.import_module(module), cls)
+        return getattr(importlib.import_module(module), name)
     except ImportError as exc:
         extra = "rl" if module == "stable_baselines3" else "rl-extra"
-        raise ImportError(f"loading a {name} agent needs {module}: pip install 'ffsm-gym[{extra}]'") from exc
+        raise ImportError(f"algo {algo!r} needs {module}: pip install 'ffsm-gym[{extra}]'") from exc
+
+
+def _algorithm(name: str, directory: Path) -> Any:
+    """The SB3 (or sb3-contrib) class of ``config.json``'s ``algo`` (errors name the file)."""
+    try:
+        return algorithm_class(name)
+    except ValueError as exc:
+        raise ValueError(f"{directory / 'config.json'}: {exc}") from None
 
 
 def load_policy(env: Any, directory: str | Path | None = None) -> ResidualPolicy:

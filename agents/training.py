@@ -31,7 +31,7 @@ import yaml
 
 from agents.env import RESIDUAL_IDS, residual_setup
 from agents.files import read_config, save_agent
-from agents.policy import ALGORITHMS
+from agents.policy import algorithm_class
 from ffsm_gym.randomization import VALIDATION_SEED, Randomization
 
 #: The default env id (the residual on TD-LnSMC).
@@ -67,25 +67,6 @@ class TrainSettings:
     run_name: str | None = None  #: default ``<env id>_<algo>_s<seed>_<UTC time>``
     progress_bar: bool = True  #: show SB3's progress bar
     extra: dict[str, Any] = field(default_factory=dict)  #: overrides of hyperparameter keys
-
-
-def algorithm_class(algo: str) -> Any:
-    """The learning algorithm's class (``ppo``, ``sac``, ``td3``, ``tqc``).
-
-    Raises:
-        ValueError: naming the valid algorithms for an unknown one.
-        ImportError: if its library is not installed (sb3-contrib for TQC: the ``rl-extra`` extra).
-    """
-    import importlib
-
-    if algo not in ALGORITHMS:
-        raise ValueError(f"unknown algo {algo!r}; valid: {list(ALGORITHMS)}")
-    module, name = ALGORITHMS[algo]
-    try:
-        return getattr(importlib.import_module(module), name)
-    except ImportError as exc:
-        extra = "rl" if module == "stable_baselines3" else "rl-extra"
-        raise ImportError(f"algo {algo!r} needs {module}: pip install 'ffsm-gym[{extra}]'") from exc
 
 
 def load_hyperparams(path: Path, env_id: str = ENV_ID, algo: str = "ppo") -> dict[str, Any]:
@@ -214,22 +195,11 @@ def make_envs(config: dict[str, Any], seed: int) -> tuple[Any, Any]:
     norm = config["normalize"]
     gamma = config["hyper"].get("gamma", 0.99)
     train_env = VecNormalize(VecMonitor(train_env), gamma=gamma, **norm)
+    from agents.validation import make_eval_env
+
     return train_env, make_eval_env(config)
 
 
-def make_eval_env(config: dict[str, Any]) -> Any:
-    """The validation env of a run's config: one plant per validation episode, fixed seeds."""
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
-
-    from agents.vec_env import ResidualVecEnv
-
-    residual, physics, scenarios = residual_setup(**config["env_kwargs"])
-    episodes = config["validation"]["episodes"]
-    first = config["validation"]["first_seed"]
-    eval_env = ResidualVecEnv(episodes, residual, scenarios=scenarios,
-                              fixed_seeds=range(first, first + episodes), **physics)
-    return VecNormalize(VecMonitor(eval_env), training=False, norm_reward=False,
-                        norm_obs=config["normalize"].get("norm_obs", True))
 
 
 def _callbacks(run_dir: Path, config: dict[str, Any], train_env: Any, eval_env: Any,

@@ -31,17 +31,32 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 
+from agents.env import residual_setup
 from agents.files import save_agent
+from agents.policy import algorithm_class
 from ffsm_gym.files import atomic_directory
 
 #: The worker's validation env and algorithm class (one run per worker process).
 _WORKER: dict[str, Any] = {}
 
 
+def make_eval_env(config: dict[str, Any]) -> Any:
+    """The validation env of a run's config: one plant per validation episode, fixed seeds."""
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from agents.vec_env import ResidualVecEnv
+
+    residual, physics, scenarios = residual_setup(**config["env_kwargs"])
+    episodes = config["validation"]["episodes"]
+    first = config["validation"]["first_seed"]
+    eval_env = ResidualVecEnv(episodes, residual, scenarios=scenarios,
+                              fixed_seeds=range(first, first + episodes), **physics)
+    return VecNormalize(VecMonitor(eval_env), training=False, norm_reward=False,
+                        norm_obs=config["normalize"].get("norm_obs", True))
+
+
 def _init_worker(config: dict[str, Any]) -> None:
     import torch
-
-    from agents.training import algorithm_class, make_eval_env
 
     torch.set_num_threads(1)  # as the training process: the same kernels, the same numbers
     _WORKER["env"] = make_eval_env(config)
