@@ -3,10 +3,10 @@
 :class:`OverlappedValidation` does what SB3's ``EvalCallback`` does for :func:`agents.training.train`
 (every ``eval_freq`` training calls: the mean return of the deterministic policy on the validation
 episodes, the learning curve ``eval/evaluations.npz``, the best model in ``best/``) with the same
-numbers, but the episodes run in a worker process while training goes on. Validation is about half
-of a training's wall time in the training process (4 episodes of 2000 sequential agent steps every
-25 k agent steps, against 1,563 steps of the 16 training plants); on a 2-core machine the second core
-takes it.
+numbers, but the episodes run in a worker process while training goes on. In the training process
+validation is about a quarter of the wall time (4 episodes of 2000 sequential agent steps every
+25 k agent steps, against 1,563 vector steps of the 16 training plants;
+``benchmarks/bench_validation.py``); on a 2-core machine the second core takes it.
 
 Each validation is a snapshot of the agent (``save_agent``: the model, the training normalization
 statistics, the config) under ``eval/snapshots/``; the worker loads it and evaluates it on its own
