@@ -183,8 +183,8 @@ def _display_path(path: Path) -> str:
     return str(path)
 
 
-def make_envs(config: dict[str, Any], seed: int) -> tuple[Any, Any]:
-    """Training env (normalized) and validation env (fixed held-apart episodes) of a run's config."""
+def make_train_env(config: dict[str, Any], seed: int) -> Any:
+    """The normalized training env of a run's config (the validation env: :mod:`agents.validation`)."""
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from agents.vec_env import ResidualVecEnv
@@ -194,16 +194,10 @@ def make_envs(config: dict[str, Any], seed: int) -> tuple[Any, Any]:
     train_env.seed(seed)
     norm = config["normalize"]
     gamma = config["hyper"].get("gamma", 0.99)
-    train_env = VecNormalize(VecMonitor(train_env), gamma=gamma, **norm)
-    from agents.validation import make_eval_env
-
-    return train_env, make_eval_env(config)
+    return VecNormalize(VecMonitor(train_env), gamma=gamma, **norm)
 
 
-
-
-def _callbacks(run_dir: Path, config: dict[str, Any], train_env: Any, eval_env: Any,
-               settings: TrainSettings) -> list[Any]:
+def _callbacks(run_dir: Path, config: dict[str, Any], train_env: Any, settings: TrainSettings) -> list[Any]:
     from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
     class SaveAgent(BaseCallback):
@@ -245,19 +239,17 @@ def _callbacks(run_dir: Path, config: dict[str, Any], train_env: Any, eval_env: 
         def _on_step(self) -> bool:
             return True
 
-    eval_freq = max(1, settings.eval_freq // config["n_envs"])
-    if settings.validation_worker:
-        from agents.validation import OverlappedValidation
+    from agents.validation import OverlappedValidation, make_eval_env
 
+    eval_freq = max(1, settings.eval_freq // config["n_envs"])
+    if settings.validation_worker:  # the validation env lives in the worker
         evaluation = OverlappedValidation(run_dir, config, train_env, eval_freq)
-        drain = evaluation.drain
     else:
-        evaluation = EvalCallback(eval_env, n_eval_episodes=config["validation"]["episodes"],
+        evaluation = EvalCallback(make_eval_env(config), n_eval_episodes=config["validation"]["episodes"],
                                   eval_freq=eval_freq, log_path=str(run_dir / "eval"), deterministic=True,
                                   verbose=0, callback_on_new_best=SaveAgent(run_dir / "best"))
-        def drain() -> None:
-            return None
     _continue_learning_curve(evaluation, run_dir / "eval" / "evaluations.npz", config.get("num_timesteps", 0))
+    drain = getattr(evaluation, "drain", lambda: None)  # EvalCallback has nothing pending
     return [evaluation, Checkpoints(settings.checkpoint_freq, drain)]
 
 
@@ -346,7 +338,7 @@ def train(settings: TrainSettings) -> Path:
     run_dir.mkdir(parents=True, exist_ok=True)
 
     torch.set_num_threads(1)  # small MLPs: threads cost more than they give on 2 cores
-    train_env, eval_env = make_envs(config, seed)
+    train_env = make_train_env(config, seed)
     state = None
     if resume is not None:
         import pickle
@@ -380,7 +372,7 @@ def train(settings: TrainSettings) -> Path:
         _zero_residual(model)  # before training the agent is the base controller
     remaining = config["timesteps"] - model.num_timesteps
     start = time.perf_counter()
-    callbacks = _callbacks(run_dir, config, train_env, eval_env, settings) if remaining > 0 else []
+    callbacks = _callbacks(run_dir, config, train_env, settings) if remaining > 0 else []
     try:
         if remaining > 0:
             model.learn(remaining, callback=callbacks, progress_bar=settings.progress_bar,
