@@ -62,6 +62,8 @@ class _Memory:
     tau: np.ndarray  #: the torque applied at the last physics step [N m]
     tau_base: np.ndarray  #: the shadow's torque applied at the last physics step [N m]
     has_tau: np.ndarray  #: bool ``(B,)``: ``tau`` and ``tau_base`` belong to this episode
+    base_sq: np.ndarray  #: the shadow's ISE of the episode so far, per joint [rad^2 s] (``episode_scales``)
+    base_abs: np.ndarray  #: the shadow's IAE of the episode so far, per joint [rad s] (``episode_scales``)
 
     @classmethod
     def zeros(cls, b: int, n: int, actions: int) -> _Memory:
@@ -69,7 +71,7 @@ class _Memory:
             return np.zeros((b, n))
 
         return cls(z(), np.zeros((b, actions)), np.zeros((b, actions)), z(), z(), z(), np.zeros(b, bool), z(),
-                   z(), np.zeros(b), z(), z(), z(), z(), z(), np.zeros(b, bool))
+                   z(), np.zeros(b), z(), z(), z(), z(), z(), np.zeros(b, bool), z(), z())
 
     def mean(self) -> np.ndarray:
         """The mean raw estimate of the current period [N m] (zero before its first sample)."""
@@ -112,6 +114,8 @@ class ResidualCore:
         self.actions = config.action_size(self.n)
         self._inv_sq = 1.0 / np.array(as_vector("sq_scale", config.sq_scale, self.n)) ** 2
         self._inv_abs = 1.0 / np.array(as_vector("abs_scale", config.abs_scale, self.n))
+        #: the floors of the episode-scaled terms' divisors, ``1 s`` times the fixed scales
+        self._floor_sq, self._floor_abs = 1.0 / self._inv_sq, 1.0 / self._inv_abs
         self._model_tiles: tuple[np.ndarray, np.ndarray] | None = None
         self.memory: _Memory | None = None
 
@@ -139,7 +143,8 @@ class ResidualCore:
                        np.inf, update, mem.estimate)  # alpha = 1, no bound: the raw estimate
             mem.total[update] += mem.estimate[update]
             mem.count[update] += 1.0
-        for name in ("residual", "previous_action", "total", "previous_mean", "estimate"):
+        for name in ("residual", "previous_action", "total", "previous_mean", "estimate", "base_sq",
+                     "base_abs"):
             getattr(mem, name)[start] = 0.0
         mem.count[start], mem.valid[start], mem.has_tau[start] = 0.0, False, False
         mem.previous_error[start] = (o.q - o.qr)[start]
@@ -226,10 +231,15 @@ class ResidualCore:
             new_obs, term, trunc, info = step(self.command())
             # the true error against the reference, accumulated while each episode lasts
             qr = split_observation(new_obs, self.n).qr
-            if cfg.relative:
-                _accumulate(info["q_base"], qr, new_obs, finished, self._inv_sq, self._inv_abs, sq_base,
-                            ab_base, None)
-            _accumulate(info["q"], qr, new_obs, finished, self._inv_sq, self._inv_abs, sq, ab, last_obs)
+            if cfg.episode_scales:
+                _accumulate_episode_scaled(info["q"], info["q_base"], qr, new_obs, finished, self.dt,
+                                           self._floor_sq, self._floor_abs, mem.base_sq, mem.base_abs, sq, ab,
+                                           sq_base, ab_base, last_obs)
+            else:
+                if cfg.relative:
+                    _accumulate(info["q_base"], qr, new_obs, finished, self._inv_sq, self._inv_abs, sq_base,
+                                ab_base, None)
+                _accumulate(info["q"], qr, new_obs, finished, self._inv_sq, self._inv_abs, sq, ab, last_obs)
             self._vary(info, finished, variation)
             ended = (term | trunc) & ~finished
             if ended.any():
@@ -239,8 +249,9 @@ class ResidualCore:
                 if finished.all():
                     break
         base_tau = np.asarray(mem.base, dtype=np.float64) * self.torque_limit
-        terms = {REWARD_TERMS[0]: cfg.w_sq * (sq_base - sq) / cfg.period,
-                 REWARD_TERMS[1]: cfg.w_abs * (ab_base - ab) / cfg.period,
+        mean = 1.0 if cfg.episode_scales else cfg.period  # the episode-scaled terms are sums over the period
+        terms = {REWARD_TERMS[0]: cfg.w_sq * (sq_base - sq) / mean,
+                 REWARD_TERMS[1]: cfg.w_abs * (ab_base - ab) / mean,
                  REWARD_TERMS[2]: -cfg.w_residual * (a * a).sum(axis=1),
                  REWARD_TERMS[3]: -cfg.w_change * change,
                  REWARD_TERMS[4]: -cfg.w_variation * variation / cfg.period}
@@ -292,3 +303,32 @@ def _accumulate(q, qr, obs, finished, inv_sq, inv_abs, sq, ab, last_obs):
         if last_obs is not None:
             for j in range(obs.shape[1]):
                 last_obs[i, j] = obs[i, j]
+
+
+@jit
+def _accumulate_episode_scaled(q, q_base, qr, obs, finished, dt, floor_sq, floor_abs, base_sq, base_abs, sq,
+                               ab, sq_base, ab_base, last_obs):
+    """Accumulate the errors of the unfinished rows weighted by the shadow's running integrals.
+
+    For unfinished rows and every joint ``j``: add ``dt (e^b_j)^2`` and ``dt |e^b_j|`` to the running
+    ``base_sq``, ``base_abs``; add ``dt e^2 / max(base_sq, floor_sq)`` (and the shadow's) to ``sq``
+    (``sq_base``), ``dt |e| / max(base_abs, floor_abs)`` to ``ab`` (``ab_base``); copy ``obs`` into
+    ``last_obs``.
+    """
+    n = q.shape[1]
+    for i in range(q.shape[0]):
+        if finished[i]:
+            continue
+        for j in range(n):
+            e = q[i, j] - qr[i, j]
+            eb = q_base[i, j] - qr[i, j]
+            base_sq[i, j] += dt * eb * eb
+            base_abs[i, j] += dt * abs(eb)
+            w_sq = dt / max(base_sq[i, j], floor_sq[j])
+            w_abs = dt / max(base_abs[i, j], floor_abs[j])
+            sq[i] += w_sq * e * e
+            sq_base[i] += w_sq * eb * eb
+            ab[i] += w_abs * abs(e)
+            ab_base[i] += w_abs * abs(eb)
+        for j in range(obs.shape[1]):
+            last_obs[i, j] = obs[i, j]

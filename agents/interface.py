@@ -59,6 +59,24 @@ the joints' ISE and IAE *differences* to the base controller (divided by ``K dt`
 agent tracks better, and free of the initial transient both share; the others penalize the residual's
 size, its change, and the applied torque's total variation beyond the shadow's (the chattering the
 comparison limits). With ``relative = False`` the shadow is absent and ``e^b = 0``, ``tau^b`` constant.
+
+With ``episode_scales = True`` (a **choice**: the issue's "normalization of the reward by TD-LnSMC's own
+errors on the same episode") the two error terms are weighted, joint by joint and step by step, by the
+shadow's running integrals ``N_{sq,j}(k) = dt \sum_{i \le k} (e^b_{i,j})^2`` and
+``N_{abs,j}(k) = dt \sum_{i \le k} |e^b_{i,j}|`` of the episode so far, and summed (not averaged)
+over the period:
+
+.. math::
+
+    r_{track} = \sum_{k=1}^{K} \sum_j \Big( w_{sq} \, dt \frac{(e^b_{k,j})^2 - e_{k,j}^2}
+        {\max(N_{sq,j}(k), 1\,\mathrm{s}\; s_{sq,j}^2)}
+        + w_{abs} \, dt \frac{|e^b_{k,j}| - |e_{k,j}|}{\max(N_{abs,j}(k), 1\,\mathrm{s}\; s_{abs,j})} \Big).
+
+Once the shared initial transient has passed, ``N`` is close to the shadow's whole-episode ISE and
+IAE, so an episode's tracking return is close to ``w_sq sum_j (1 - ISE_j / ISE^b_j) + w_abs sum_j
+(1 - IAE_j / IAE^b_j)``: the per-joint ratios the comparison scores, each joint on its own level and
+each episode on its own (a large-transient episode weighs no more than a calm one). The floors
+(``1 s`` times the fixed scales) bind only in the first steps, before the shadow has any error.
 How the settings were chosen: ``docs/residual_agent.md``.
 """
 
@@ -103,6 +121,9 @@ class ResidualConfig:
     w_variation: float = 0.5
     #: reward relative to the base controller on a shadow plant (see the module docstring)
     relative: bool = True
+    #: **choice**: weigh each joint's error terms by the shadow's own running ISE and IAE of the
+    #: episode instead of the fixed ``sq_scale``/``abs_scale`` (see the module docstring; needs ``relative``)
+    episode_scales: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.period, bool) or not isinstance(self.period, int | np.integer) or self.period < 1:
@@ -120,8 +141,11 @@ class ResidualConfig:
             object.__setattr__(self, name, value)
         for name in ("w_sq", "w_abs", "w_residual", "w_change", "w_variation"):
             object.__setattr__(self, name, check_nonnegative(name, getattr(self, name)))
-        if not isinstance(self.relative, bool):
-            raise ValueError(f"relative must be a bool, got {self.relative!r}")
+        for name in ("relative", "episode_scales"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+        if self.episode_scales and not self.relative:
+            raise ValueError("episode_scales=True needs relative=True: it divides by the shadow's errors")
         object.__setattr__(self, "gain_limit", check_nonnegative("gain_limit", self.gain_limit))
 
     def action_size(self, n: int) -> int:

@@ -147,6 +147,41 @@ def test_the_reward_is_the_sum_of_its_terms_and_the_documented_integrand():
     assert r.reward[0] == pytest.approx(sum(expected.values()), rel=1e-9)
 
 
+def test_episode_scales_divide_by_the_shadow_s_running_integrals_of_the_episode():
+    """``episode_scales``: each joint's terms over the shadow's running ISE / IAE (floored), summed.
+
+    The expected terms come from cumulative sums over the scripted episode, from its first step;
+    a second episode starts the integrals again.
+    """
+    cfg = ResidualConfig(period=4, sq_scale=(1e-4, 2e-4, 3e-4), abs_scale=(1e-6, 2e-6, 3e-6), w_sq=0.7,
+                         w_abs=1.3, episode_scales=True)  # floors below one step of the scripted errors
+    env = gym.make("FFSMTrack-v0")
+    core = ResidualCore(make_controller("tdlnsmc", env), cfg, np.full(3, 500.0))
+    plant = Plant(12)
+    plant.q_base[[0, 8], 0, 0] = plant.obs[0, 6]  # the shadow's first q0 error: 0 (the floor binds)
+    dt = core.dt
+    qr = plant.obs[0, 6:9].astype(float)
+    e, eb = plant.q[:, 0] - qr, plant.q_base[:, 0] - qr
+
+    def expected(steps, first):
+        episode = slice(first, steps.stop)
+        n_sq = np.maximum(dt * np.cumsum(eb[episode] ** 2, axis=0), np.array([1e-4, 2e-4, 3e-4]) ** 2)
+        n_abs = np.maximum(dt * np.cumsum(np.abs(eb[episode]), axis=0), np.array([1e-6, 2e-6, 3e-6]))
+        k = slice(steps.start - first, steps.stop - first)
+        sq = 0.7 * (dt * (eb[steps] ** 2 - e[steps] ** 2) / n_sq[k]).sum()
+        ab = 1.3 * (dt * (np.abs(eb[steps]) - np.abs(e[steps])) / n_abs[k]).sum()
+        return sq, ab
+
+    core.begin(plant.obs, np.ones(1, bool))
+    for steps, first in [(slice(0, 4), 0), (slice(4, 8), 0), (slice(8, 12), 8)]:
+        if steps.start == first:
+            core.begin(plant.obs, np.ones(1, bool))  # a new episode
+        r = core.period(plant, plant.obs, np.zeros((1, 3)))
+        sq, ab = expected(steps, first)
+        assert r.terms[REWARD_TERMS[0]][0] == pytest.approx(sq, rel=1e-9), steps
+        assert r.terms[REWARD_TERMS[1]][0] == pytest.approx(ab, rel=1e-9), steps
+
+
 def test_the_observed_estimate_is_the_period_mean_of_the_time_delay_formula():
     """The ``d`` field after a period is the period mean of the time-delay formula.
 
@@ -395,6 +430,8 @@ def test_a_model_of_another_interface_version_is_refused_by_name(tiny_run, tmp_p
         (lambda: ResidualConfig(w_sq=-1.0), "w_sq"),
         (lambda: ResidualConfig(gain_limit=-1.0), "gain_limit"),
         (lambda: ResidualConfig(relative="yes"), "relative"),
+        (lambda: ResidualConfig(episode_scales=1), "episode_scales"),
+        (lambda: ResidualConfig(episode_scales=True, relative=False), "episode_scales"),
         (lambda: ResidualConfig.from_seconds(0.0105, 0.001), "whole number"),
         (lambda: ResidualTrackEnv(gym.make("Pendulum-v1")), "FFSMTrack"),
         (lambda: residual_setup(windiness=3), "windiness"),
