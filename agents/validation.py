@@ -34,7 +34,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from agents.env import residual_setup
 from agents.files import save_agent
 from agents.policy import algorithm_class
-from ffsm_gym.files import atomic_directory
+from ffsm_gym.files import atomic_directory, atomic_file
 
 #: The worker's validation env and algorithm class (one run per worker process).
 _WORKER: dict[str, Any] = {}
@@ -159,11 +159,9 @@ class OverlappedValidation(BaseCallback):
         self.evaluations_timesteps.append(step)
         self.evaluations_results.append(returns)
         self.evaluations_length.append(lengths)
-        path = self.run_dir / "eval" / "evaluations.npz"
-        tmp = path.with_name("evaluations.tmp.npz")
-        np.savez(tmp, timesteps=self.evaluations_timesteps, results=self.evaluations_results,
-                 ep_lengths=self.evaluations_length)
-        tmp.replace(path)
+        with atomic_file(self.run_dir / "eval" / "evaluations.npz", "wb") as f:
+            np.savez(f, timesteps=self.evaluations_timesteps, results=self.evaluations_results,
+                     ep_lengths=self.evaluations_length)
         mean = float(np.mean(returns))
         self.logger.record("eval/mean_reward", mean)
         self.logger.record("eval/mean_ep_length", float(np.mean(lengths)))
