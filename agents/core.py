@@ -249,9 +249,9 @@ class ResidualCore:
                 if finished.all():
                     break
         base_tau = np.asarray(mem.base, dtype=np.float64) * self.torque_limit
-        mean = 1.0 if cfg.episode_scales else cfg.period  # the episode-scaled terms are sums over the period
-        terms = {REWARD_TERMS[0]: cfg.w_sq * (sq_base - sq) / mean,
-                 REWARD_TERMS[1]: cfg.w_abs * (ab_base - ab) / mean,
+        per = 1.0 if cfg.episode_scales else cfg.period  # the episode-scaled terms are sums over the period
+        terms = {REWARD_TERMS[0]: cfg.w_sq * (sq_base - sq) / per,
+                 REWARD_TERMS[1]: cfg.w_abs * (ab_base - ab) / per,
                  REWARD_TERMS[2]: -cfg.w_residual * (a * a).sum(axis=1),
                  REWARD_TERMS[3]: -cfg.w_change * change,
                  REWARD_TERMS[4]: -cfg.w_variation * variation / cfg.period}
