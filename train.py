@@ -22,7 +22,7 @@ from typing import Final, NamedTuple
 
 from agents.env import RESIDUAL_IDS
 from agents.policy import ALGORITHMS
-from agents.training import ENV_ID, TrainSettings, train
+from agents.training import ENV_ID, VALIDATION_EPISODES, TrainSettings, train
 from ffsm_lab.backends import BACKENDS, Backend
 from ffsm_lab.cli import seed_list
 
@@ -71,9 +71,11 @@ def parse_command(argv: list[str] | None = None) -> TrainCommand:
     p.add_argument("--inline-validation", action="store_true",
                    help="validate in the training process (SB3's EvalCallback) instead of a second "
                         "process beside it (the same numbers)")
+    p.add_argument("--validation-episodes", type=int, default=VALIDATION_EPISODES,
+                   help=f"validation episodes of the best-model selection (default {VALIDATION_EPISODES})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     a = p.parse_args(argv)
-    for name in ("timesteps", "n_envs", "eval_freq", "checkpoint_freq", "workers"):
+    for name in ("timesteps", "n_envs", "eval_freq", "checkpoint_freq", "workers", "validation_episodes"):
         value = getattr(a, name)
         if value is not None and value < 1:
             p.error(f"--{name.replace('_', '-')} must be positive, got {value}")
@@ -98,7 +100,8 @@ def parse_command(argv: list[str] | None = None) -> TrainCommand:
     settings = TrainSettings(out=a.out, env_id=a.env_id, algo=a.algo, hyperparams=a.hyperparams,
                              timesteps=a.timesteps, seed=a.seed, n_envs=a.n_envs, resume=a.resume,
                              eval_freq=a.eval_freq, checkpoint_freq=a.checkpoint_freq, run_name=a.run_name,
-                             validation_worker=not a.inline_validation, progress_bar=not a.no_progress)
+                             validation_worker=not a.inline_validation,
+                             validation_episodes=a.validation_episodes, progress_bar=not a.no_progress)
     return TrainCommand(settings, a.seeds, backend)
 
 

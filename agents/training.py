@@ -43,7 +43,7 @@ DEFAULT_HYPERPARAMS: Final = HYPERPARAMS_DIR / "ppo.yml"
 RESUME_FILE: Final = "resume.pkl"
 #: Keys of the file that are not keyword arguments of the algorithm.
 META_KEYS: Final = ("n_envs", "n_timesteps", "policy", "policy_kwargs", "normalize", "env_kwargs")
-#: Validation episodes of the best-model selection (one per sub-env of the evaluation env).
+#: Validation episodes of the best-model selection by default (one per sub-env of the evaluation env).
 VALIDATION_EPISODES: Final = 4
 
 
@@ -63,6 +63,9 @@ class TrainSettings:
     #: validate in a second process beside training (:mod:`agents.validation`; the same numbers);
     #: ``False``: in the training process, with SB3's ``EvalCallback``
     validation_worker: bool = True
+    #: episodes of the best-model selection (seeds from ``VALIDATION_SEED``; each validation costs
+    #: about 2000 steps of as many plants, so more episodes slow it in proportion)
+    validation_episodes: int = VALIDATION_EPISODES
     checkpoint_freq: int = 50_000  #: [agent steps, all envs] between checkpoints
     run_name: str | None = None  #: default ``<env id>_<algo>_s<seed>_<UTC time>``
     progress_bar: bool = True  #: show SB3's progress bar
@@ -132,7 +135,7 @@ def _run_config(settings: TrainSettings, params: dict[str, Any], hyperparams: Pa
         "n_envs": settings.n_envs or int(params.get("n_envs", 16)),
         "timesteps": int(settings.timesteps or float(params.get("n_timesteps", 1e6))),
         "seed": settings.seed,
-        "validation": {"episodes": VALIDATION_EPISODES, "first_seed": VALIDATION_SEED},
+        "validation": {"episodes": settings.validation_episodes, "first_seed": VALIDATION_SEED},
         "hyperparams_file": _display_path(hyperparams),
         "versions": {"python": platform.python_version(), "torch": torch.__version__,
                      "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__},
@@ -312,6 +315,8 @@ def train(settings: TrainSettings) -> Path:
 
     if settings.seed < 0:
         raise ValueError(f"seed must be non-negative, got {settings.seed}")
+    if settings.validation_episodes < 1:
+        raise ValueError(f"validation_episodes must be positive, got {settings.validation_episodes}")
     if settings.resume is not None:
         config = read_config(settings.resume)
         done = int(config.get("num_timesteps", 0))

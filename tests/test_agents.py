@@ -277,6 +277,28 @@ def test_a_tiny_training_run_saves_its_record_and_learns(tiny_run):
     assert torch.abs(_parameters(tiny_run / "final")["action_net.weight"]).max() > 0
 
 
+def test_validation_episodes_sets_the_selection_set_and_leaves_training_alone(tiny_run, tmp_path):
+    """Two validation episodes: the first two of the default four, and the same training.
+
+    Validation touches no training stream, so the weights are those of the default run; each
+    validation episode has its own fixed seed, so its returns are those of the first two episodes (up
+    to the float rounding of a policy batch of 2 instead of 4: 7e-5 of a return of 0.22 here).
+    """
+    hp = tmp_path / "ppo.yml"
+    hp.write_text(TINY_HP.format(steps=256))
+    two = train(TrainSettings(out=tmp_path, hyperparams=hp, seed=3, run_name="two", eval_freq=128,
+                              checkpoint_freq=128, progress_bar=False, validation_episodes=2))
+    assert json.loads((two / "final" / "config.json").read_text())["validation"]["episodes"] == 2
+    x, y = _parameters(two / "final"), _parameters(tiny_run / "final")
+    for key in x:
+        torch.testing.assert_close(x[key], y[key], rtol=0, atol=0, msg=key)
+    curve, four = np.load(two / "eval" / "evaluations.npz"), np.load(tiny_run / "eval" / "evaluations.npz")
+    assert curve["results"].shape == (2, 2)
+    np.testing.assert_allclose(curve["results"], four["results"][:, :2], rtol=1e-3, atol=1e-3)
+    with pytest.raises(ValueError, match="validation_episodes must be positive, got 0"):
+        train(TrainSettings(out=tmp_path, hyperparams=hp, validation_episodes=0, progress_bar=False))
+
+
 def test_resume_from_a_checkpoint_equals_the_uninterrupted_run(tmp_path):
     """Three rollouts straight through, or one, a checkpoint, a new process-like resume, two more."""
     import shutil

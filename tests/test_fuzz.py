@@ -985,11 +985,11 @@ def given_values(argv: list[str], option_strings: list[str],
 SINGLE_VALUED = {"--timesteps", "--seed", "--n-envs", "--out", "--resume", "--hyperparams", "--eval-freq",
                  "--checkpoint-freq", "--run-name", "--policy", "--scenario", "--gains", "--episodes",
                  "--convention", "--duration", "--model", "--batch-size", "--threads", "--study", "--sweep",
-                 "--tune", "--report", "--axes", "--trials", "--storage"}
+                 "--tune", "--report", "--axes", "--trials", "--storage", "--validation-episodes"}
 
 
 TRAIN_OPTIONS = ["--timesteps", "--seed", "--n-envs", "--out", "--resume", "--hyperparams", "--eval-freq",
-                 "--checkpoint-freq", "--run-name"]
+                 "--checkpoint-freq", "--run-name", "--validation-episodes"]
 
 
 @pytest.mark.slow
@@ -1010,7 +1010,7 @@ def test_train_command_line(train_cli: Any, argv: list[str], capsys: pytest.Capt
     assert type(result).__name__ == "TrainSettings"
     assert result.timesteps is None or result.timesteps >= 1
     assert result.n_envs is None or result.n_envs >= 1
-    assert result.eval_freq >= 1 and result.checkpoint_freq >= 1
+    assert result.eval_freq >= 1 and result.checkpoint_freq >= 1 and result.validation_episodes >= 1
     assert 0 <= result.seed <= 2**32 - 1
     name = result.run_name
     assert name is None or (name not in ("", ".", "..") and "/" not in name and "\x00" not in name)
