@@ -64,7 +64,8 @@ class TrainSettings:
     #: ``False``: in the training process, with SB3's ``EvalCallback``
     validation_worker: bool = True
     #: episodes of the best-model selection (seeds from ``VALIDATION_SEED``; each validation costs
-    #: about 2000 steps of as many plants, so more episodes slow it in proportion)
+    #: about 2000 steps of as many plants, so more episodes slow it in proportion); a resume keeps
+    #: its run's
     validation_episodes: int = VALIDATION_EPISODES
     checkpoint_freq: int = 50_000  #: [agent steps, all envs] between checkpoints
     run_name: str | None = None  #: default ``<env id>_<algo>_s<seed>_<UTC time>``
@@ -315,8 +316,6 @@ def train(settings: TrainSettings) -> Path:
 
     if settings.seed < 0:
         raise ValueError(f"seed must be non-negative, got {settings.seed}")
-    if settings.validation_episodes < 1:
-        raise ValueError(f"validation_episodes must be positive, got {settings.validation_episodes}")
     if settings.resume is not None:
         config = read_config(settings.resume)
         done = int(config.get("num_timesteps", 0))
@@ -330,9 +329,11 @@ def train(settings: TrainSettings) -> Path:
         params.update(settings.extra)
         config = _run_config(settings, params, hyperparams)
         done = 0
-    for key in ("n_envs", "timesteps"):
-        if config[key] < 1:
-            raise ValueError(f"{key} must be positive, got {config[key]}")
+    counts = {"n_envs": config["n_envs"], "timesteps": config["timesteps"],
+              "validation_episodes": config["validation"]["episodes"]}  # a resume's come from its run
+    for key, value in counts.items():
+        if value < 1:
+            raise ValueError(f"{key} must be positive, got {value}")
     algorithm = algorithm_class(config["algo"])
     seed = config["seed"]
     stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime())

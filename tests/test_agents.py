@@ -297,6 +297,13 @@ def test_validation_episodes_sets_the_selection_set_and_leaves_training_alone(ti
     np.testing.assert_allclose(curve["results"], four["results"][:, :2], rtol=1e-3, atol=1e-3)
     with pytest.raises(ValueError, match="validation_episodes must be positive, got 0"):
         train(TrainSettings(out=tmp_path, hyperparams=hp, validation_episodes=0, progress_bar=False))
+    # a resume validates on its run's episodes, so a bad count recorded there is refused too
+    checkpoint = sorted((two / "checkpoints").glob("step_*"))[-1]
+    config = json.loads((checkpoint / "config.json").read_text())
+    config["validation"]["episodes"] = 0
+    (checkpoint / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match="validation_episodes must be positive, got 0"):
+        train(TrainSettings(resume=checkpoint, timesteps=512, progress_bar=False))
 
 
 def test_resume_from_a_checkpoint_equals_the_uninterrupted_run(tmp_path):
