@@ -8,9 +8,11 @@
     python train.py --resume runs/<run>/checkpoints/step_000400000
 
 Ctrl-C saves ``checkpoints/interrupted`` in the run directory; ``--resume`` continues from any
-checkpoint. With ``--seeds`` each seed trains into ``<out>/<run name>_s<seed>``; rerunning the same
-command skips the finished seeds and resumes the others from their newest checkpoint. Needs the
-``rl`` extra (``pip install -e ".[rl]"``); ``--backend ray`` the ``dist`` extra.
+checkpoint, with the settings of its ``config.json`` (``--timesteps`` sets a new total;
+``--n-envs``, ``--hyperparams`` and ``--validation-episodes`` are refused). With ``--seeds`` each
+seed trains into ``<out>/<run name>_s<seed>``; rerunning the same command skips the finished seeds
+and resumes the others from their newest checkpoint. Needs the ``rl`` extra
+(``pip install -e ".[rl]"``); ``--backend ray`` the ``dist`` extra.
 """
 
 from __future__ import annotations
@@ -71,7 +73,7 @@ def parse_command(argv: list[str] | None = None) -> TrainCommand:
     p.add_argument("--inline-validation", action="store_true",
                    help="validate in the training process (SB3's EvalCallback) instead of a second "
                         "process beside it (the same numbers)")
-    p.add_argument("--validation-episodes", type=int, default=VALIDATION_EPISODES,
+    p.add_argument("--validation-episodes", type=int, default=None,
                    help=f"validation episodes of the best-model selection (default {VALIDATION_EPISODES})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     a = p.parse_args(argv)
@@ -91,6 +93,11 @@ def parse_command(argv: list[str] | None = None) -> TrainCommand:
                 f"got {a.run_name!r}")
     if a.seeds is not None and a.resume is not None:
         p.error("--seeds resumes by itself (rerun the same command); it does not take --resume")
+    fixed = [f"--{name.replace('_', '-')}" for name in ("n_envs", "hyperparams", "validation_episodes")
+             if getattr(a, name) is not None]
+    if a.resume is not None and fixed:  # read from the checkpoint's config.json, so never silently ignored
+        p.error(f"--resume continues its run with the settings of the checkpoint's config.json; "
+                f"it does not take {', '.join(fixed)}")
     if a.seeds is not None and max(a.seeds) > MAX_SEED:
         p.error(f"--seeds must lie in [0, {MAX_SEED}], got {max(a.seeds)}")
     try:
@@ -101,7 +108,8 @@ def parse_command(argv: list[str] | None = None) -> TrainCommand:
                              timesteps=a.timesteps, seed=a.seed, n_envs=a.n_envs, resume=a.resume,
                              eval_freq=a.eval_freq, checkpoint_freq=a.checkpoint_freq, run_name=a.run_name,
                              validation_worker=not a.inline_validation,
-                             validation_episodes=a.validation_episodes, progress_bar=not a.no_progress)
+                             validation_episodes=VALIDATION_EPISODES if a.validation_episodes is None
+                             else a.validation_episodes, progress_bar=not a.no_progress)
     return TrainCommand(settings, a.seeds, backend)
 
 

@@ -1016,6 +1016,19 @@ def test_train_command_line(train_cli: Any, argv: list[str], capsys: pytest.Capt
     assert name is None or (name not in ("", ".", "..") and "/" not in name and "\x00" not in name)
 
 
+@pytest.mark.parametrize("option", ["--n-envs", "--hyperparams", "--validation-episodes"])
+def test_resume_refuses_the_settings_its_checkpoint_fixes(train_cli: Any, option: str,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    """A resume trains with its checkpoint's config.json: an option it would ignore is a usage error."""
+    value = "ppo.yml" if option == "--hyperparams" else "8"
+    with pytest.raises(SystemExit) as exit_info:
+        train_cli.parse_args(["--resume", "runs/r/checkpoints/step_000000128", option, value])
+    assert exit_info.value.code == 2 and f"does not take {option}" in capsys.readouterr().err
+    settings = train_cli.parse_args(["--resume", "runs/r/checkpoints/step_000000128", "--timesteps", "512"])
+    assert settings.timesteps == 512 and settings.validation_episodes == 4 and settings.n_envs is None
+    assert train_cli.parse_args([option, value]).resume is None  # without --resume the option is taken
+
+
 EVALUATE_OPTIONS = ["--policy", "--scenario", "--gains", "--episodes", "--seed", "--convention", "--duration",
                     "--out", "--model", "--batch-size", "--threads", "--study", "--sweep", "--tune",
                     "--report", "--axes", "--trials", "--storage"]
