@@ -8,10 +8,10 @@
     python train.py --resume runs/<run>/checkpoints/step_000400000
 
 Ctrl-C saves ``checkpoints/interrupted`` in the run directory; ``--resume`` continues from any
-checkpoint, with the settings of its ``config.json`` (``--timesteps`` sets a new total;
-``--n-envs``, ``--hyperparams`` and ``--validation-episodes`` are refused). With ``--seeds`` each
-seed trains into ``<out>/<run name>_s<seed>``; rerunning the same command skips the finished seeds
-and resumes the others from their newest checkpoint. Needs the ``rl`` extra
+checkpoint, with the settings of its ``config.json`` (``--timesteps`` sets a new total; the options
+of :data:`RESUME_FIXED` are refused). With ``--seeds`` (not beside ``--seed``) each seed trains into
+``<out>/<run name>_s<seed>``; rerunning the same command skips the finished seeds and resumes the
+others from their newest checkpoint. Needs the ``rl`` extra
 (``pip install -e ".[rl]"``); ``--backend ray`` the ``dist`` extra.
 """
 
@@ -30,6 +30,9 @@ from ffsm_lab.cli import seed_list
 
 #: Largest seed: SB3 seeds numpy's global generator, which takes ``[0, 2**32 - 1]``.
 MAX_SEED: Final = 2**32 - 1
+#: Options a resume takes from its checkpoint's ``config.json``, so refuses (their parser default is
+#: ``None``, so an explicit value can be told from none; :class:`TrainSettings` fills in the defaults).
+RESUME_FIXED: Final = ("env_id", "algo", "seed", "n_envs", "hyperparams", "eval_freq", "validation_episodes")
 
 
 class TrainCommand(NamedTuple):
@@ -48,12 +51,12 @@ def parse_args(argv: list[str] | None = None) -> TrainSettings:
 def parse_command(argv: list[str] | None = None) -> TrainCommand:
     """Parse the command line into a :class:`TrainCommand`."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--env-id", default=ENV_ID, choices=list(RESIDUAL_IDS),
+    p.add_argument("--env-id", default=None, choices=list(RESIDUAL_IDS),
                    help=f"the residual task (default {ENV_ID}: on TD-LnSMC; "
                         "FFSMResidualTDE-v0: on TD-LnSMC + TDE)")
-    p.add_argument("--algo", default="ppo", choices=list(ALGORITHMS), help="learning algorithm (default ppo)")
+    p.add_argument("--algo", default=None, choices=list(ALGORITHMS), help="learning algorithm (default ppo)")
     p.add_argument("--timesteps", type=int, help="total agent steps (default: n_timesteps of the file)")
-    p.add_argument("--seed", type=int, default=0, help="seed of PPO, torch and the envs (default 0)")
+    p.add_argument("--seed", type=int, default=None, help="seed of PPO, torch and the envs (default 0)")
     p.add_argument("--seeds", type=seed_list, default=None,
                    help="train several seeds: a range 0-4 or a list 0,2,7 (resumable, see above)")
     p.add_argument("--backend", choices=BACKENDS, default="local",
@@ -67,7 +70,8 @@ def parse_command(argv: list[str] | None = None) -> TrainCommand:
     p.add_argument("--resume", type=Path, help="checkpoint directory to continue from")
     p.add_argument("--hyperparams", type=Path, default=None,
                    help="rl-zoo3 style YAML file (default: agents/hyperparams/<algo>.yml)")
-    p.add_argument("--eval-freq", type=int, default=25_000, help="agent steps between evaluations")
+    p.add_argument("--eval-freq", type=int, default=None,
+                   help=f"agent steps between validations (default {TrainSettings.eval_freq})")
     p.add_argument("--checkpoint-freq", type=int, default=50_000, help="agent steps between checkpoints")
     p.add_argument("--run-name", help="run directory name (default <env id>_<algo>_s<seed>_<time>)")
     p.add_argument("--inline-validation", action="store_true",
@@ -81,7 +85,7 @@ def parse_command(argv: list[str] | None = None) -> TrainCommand:
         value = getattr(a, name)
         if value is not None and value < 1:
             p.error(f"--{name.replace('_', '-')} must be positive, got {value}")
-    if not 0 <= a.seed <= MAX_SEED:
+    if a.seed is not None and not 0 <= a.seed <= MAX_SEED:
         p.error(f"--seed must lie in [0, {MAX_SEED}] (numpy's global seed range), got {a.seed}")
     for name in ("out", "resume", "hyperparams"):
         value = getattr(a, name)
@@ -93,8 +97,9 @@ def parse_command(argv: list[str] | None = None) -> TrainCommand:
                 f"got {a.run_name!r}")
     if a.seeds is not None and a.resume is not None:
         p.error("--seeds resumes by itself (rerun the same command); it does not take --resume")
-    fixed = [f"--{name.replace('_', '-')}" for name in ("n_envs", "hyperparams", "validation_episodes")
-             if getattr(a, name) is not None]
+    if a.seeds is not None and a.seed is not None:
+        p.error("--seeds gives every run its seed; it does not take --seed")
+    fixed = [f"--{name.replace('_', '-')}" for name in RESUME_FIXED if getattr(a, name) is not None]
     if a.resume is not None and fixed:  # read from the checkpoint's config.json, so never silently ignored
         p.error(f"--resume continues its run with the settings of the checkpoint's config.json; "
                 f"it does not take {', '.join(fixed)}")
@@ -104,12 +109,11 @@ def parse_command(argv: list[str] | None = None) -> TrainCommand:
         backend = Backend(a.backend, a.workers, a.ray_address)
     except ValueError as exc:
         p.error(str(exc))
-    settings = TrainSettings(out=a.out, env_id=a.env_id, algo=a.algo, hyperparams=a.hyperparams,
-                             timesteps=a.timesteps, seed=a.seed, n_envs=a.n_envs, resume=a.resume,
-                             eval_freq=a.eval_freq, checkpoint_freq=a.checkpoint_freq, run_name=a.run_name,
-                             validation_worker=not a.inline_validation,
-                             validation_episodes=VALIDATION_EPISODES if a.validation_episodes is None
-                             else a.validation_episodes, progress_bar=not a.no_progress)
+    given = {name: getattr(a, name) for name in RESUME_FIXED if getattr(a, name) is not None}  # else defaults
+    settings = TrainSettings(out=a.out, timesteps=a.timesteps, resume=a.resume,
+                             checkpoint_freq=a.checkpoint_freq, run_name=a.run_name,
+                             validation_worker=not a.inline_validation, progress_bar=not a.no_progress,
+                             **given)
     return TrainCommand(settings, a.seeds, backend)
 
 

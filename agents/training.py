@@ -59,7 +59,9 @@ class TrainSettings:
     seed: int = 0  #: seeds PPO, torch and every environment
     n_envs: int | None = None  #: parallel plants (default: the file's ``n_envs``)
     resume: Path | None = None  #: a checkpoint directory to continue from
-    eval_freq: int = 25_000  #: [agent steps, all envs] between evaluations on the nominal case
+    #: [agent steps, all envs] between validations (recorded in the run's config; a resume keeps its
+    #: run's, or takes this one if its config predates the record)
+    eval_freq: int = 25_000
     #: validate in a second process beside training (:mod:`agents.validation`; the same numbers);
     #: ``False``: in the training process, with SB3's ``EvalCallback``
     validation_worker: bool = True
@@ -136,7 +138,8 @@ def _run_config(settings: TrainSettings, params: dict[str, Any], hyperparams: Pa
         "n_envs": settings.n_envs or int(params.get("n_envs", 16)),
         "timesteps": int(settings.timesteps or float(params.get("n_timesteps", 1e6))),
         "seed": settings.seed,
-        "validation": {"episodes": settings.validation_episodes, "first_seed": VALIDATION_SEED},
+        "validation": {"episodes": settings.validation_episodes, "first_seed": VALIDATION_SEED,
+                       "eval_freq": settings.eval_freq},
         "hyperparams_file": _display_path(hyperparams),
         "versions": {"python": platform.python_version(), "torch": torch.__version__,
                      "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__},
@@ -245,7 +248,7 @@ def _callbacks(run_dir: Path, config: dict[str, Any], train_env: Any, settings: 
 
     from agents.validation import OverlappedValidation, make_eval_env
 
-    eval_freq = max(1, settings.eval_freq // config["n_envs"])
+    eval_freq = max(1, config["validation"]["eval_freq"] // config["n_envs"])
     if settings.validation_worker:  # the validation env lives in the worker
         evaluation = OverlappedValidation(run_dir, config, train_env, eval_freq)
     else:
@@ -321,6 +324,7 @@ def train(settings: TrainSettings) -> Path:
         done = int(config.get("num_timesteps", 0))
         if settings.timesteps is not None:
             config["timesteps"] = int(settings.timesteps)
+        config["validation"].setdefault("eval_freq", settings.eval_freq)  # a config from before the record
     else:
         if settings.env_id not in RESIDUAL_IDS:
             raise ValueError(f"unknown env id {settings.env_id!r}; valid: {list(RESIDUAL_IDS)}")
@@ -330,7 +334,8 @@ def train(settings: TrainSettings) -> Path:
         config = _run_config(settings, params, hyperparams)
         done = 0
     counts = {"n_envs": config["n_envs"], "timesteps": config["timesteps"],
-              "validation_episodes": config["validation"]["episodes"]}  # a resume's come from its run
+              "validation_episodes": config["validation"]["episodes"],
+              "eval_freq": config["validation"]["eval_freq"]}  # a resume's come from its run
     for key, value in counts.items():
         if value < 1:
             raise ValueError(f"{key} must be positive, got {value}")

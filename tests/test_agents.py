@@ -355,8 +355,12 @@ def test_validation_in_a_worker_equals_sb3_s_eval_callback_in_the_training_proce
     checkpoint = worker / "checkpoints" / "step_000000256"
     copy = tmp_path / "resumed" / "run" / "checkpoints" / checkpoint.name
     shutil.copytree(checkpoint, copy)
-    shutil.copytree(worker / "eval", copy.parent.parent / "eval")
-    resumed = train(TrainSettings(out=tmp_path / "resumed", resume=copy, **common))
+    (copy.parent.parent / "eval").mkdir()
+    np.savez(copy.parent.parent / "eval" / "evaluations.npz",  # the curve as it was at the checkpoint
+             **{key: b[key][b["timesteps"] <= 256] for key in b.files})
+    assert json.loads((copy / "config.json").read_text())["validation"]["eval_freq"] == 128
+    # on the run's recorded grid: with this settings' 10 000 the curve would stop at 256
+    resumed = train(TrainSettings(out=tmp_path / "resumed", resume=copy, **{**common, "eval_freq": 10_000}))
     c = np.load(resumed / "eval" / "evaluations.npz")
     for key in a.files:
         np.testing.assert_array_equal(c[key], b[key], err_msg=key)

@@ -1016,17 +1016,33 @@ def test_train_command_line(train_cli: Any, argv: list[str], capsys: pytest.Capt
     assert name is None or (name not in ("", ".", "..") and "/" not in name and "\x00" not in name)
 
 
-@pytest.mark.parametrize("option", ["--n-envs", "--hyperparams", "--validation-episodes"])
+#: Every option whose value a resume reads from its checkpoint's config.json, with a valid value.
+RESUME_FIXED = {"--env-id": "FFSMResidualTDE-v0", "--algo": "sac", "--seed": "8", "--n-envs": "8",
+                "--hyperparams": "ppo.yml", "--eval-freq": "8", "--validation-episodes": "8"}
+
+
+@pytest.mark.parametrize("option", RESUME_FIXED)
 def test_resume_refuses_the_settings_its_checkpoint_fixes(train_cli: Any, option: str,
                                                          capsys: pytest.CaptureFixture[str]) -> None:
     """A resume trains with its checkpoint's config.json: an option it would ignore is a usage error."""
-    value = "ppo.yml" if option == "--hyperparams" else "8"
+    value = RESUME_FIXED[option]
     with pytest.raises(SystemExit) as exit_info:
         train_cli.parse_args(["--resume", "runs/r/checkpoints/step_000000128", option, value])
     assert exit_info.value.code == 2 and f"does not take {option}" in capsys.readouterr().err
     settings = train_cli.parse_args(["--resume", "runs/r/checkpoints/step_000000128", "--timesteps", "512"])
-    assert settings.timesteps == 512 and settings.validation_episodes == 4 and settings.n_envs is None
-    assert train_cli.parse_args([option, value]).resume is None  # without --resume the option is taken
+    assert settings.timesteps == 512 and settings.n_envs is None
+    # the documented defaults (TrainSettings'), which a resume does not use
+    assert (settings.env_id, settings.algo, settings.seed) == ("FFSMResidual-v0", "ppo", 0)
+    assert (settings.eval_freq, settings.validation_episodes) == (25_000, 4)
+    taken = train_cli.parse_args([option, value])  # without --resume the option is taken
+    assert taken.resume is None and str(getattr(taken, option[2:].replace("-", "_"))) == value
+
+
+def test_seeds_refuses_seed(train_cli: Any, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--seeds`` sets every run's seed, so a ``--seed`` beside it would be ignored: a usage error."""
+    with pytest.raises(SystemExit) as exit_info:
+        train_cli.parse_args(["--seeds", "0-2", "--seed", "5"])
+    assert exit_info.value.code == 2 and "does not take --seed" in capsys.readouterr().err
 
 
 EVALUATE_OPTIONS = ["--policy", "--scenario", "--gains", "--episodes", "--seed", "--convention", "--duration",
