@@ -4,7 +4,8 @@
 Hyperparameters come from a YAML file in rl-zoo3's layout (``agents/hyperparams/<algo>.yml``: one
 top-level key per registered env id, the algorithm's keyword arguments below it, ``policy_kwargs`` as
 a Python ``dict(...)`` string, ``normalize`` as a dict string, ``env_kwargs`` the keywords of the
-env id's entry point, :func:`agents.env.make_residual_env`). rl-zoo3 reads the same file
+env id's entry point, :func:`agents.env.make_residual_env`, and rl-zoo3's ``lin_<value>`` linear
+schedules for the keys of :data:`SCHEDULE_KEYS`). rl-zoo3 reads the same file
 (``python -m rl_zoo3.train --algo ppo --env FFSMResidual-v0 --gym-packages agents -conf
 agents/hyperparams/ppo.yml``); :func:`train` runs it on the batched simulator instead of one env per
 process, selects the best model on validation episodes (seeds from
@@ -45,6 +46,30 @@ RESUME_FILE: Final = "resume.pkl"
 META_KEYS: Final = ("n_envs", "n_timesteps", "policy", "policy_kwargs", "normalize", "env_kwargs")
 #: Validation episodes of the best-model selection by default (one per sub-env of the evaluation env).
 VALIDATION_EPISODES: Final = 4
+#: Keys that take an SB3 schedule, which the file may give as rl-zoo3's ``lin_<value>``.
+SCHEDULE_KEYS: Final = ("learning_rate", "clip_range", "clip_range_vf")
+
+
+@dataclass(frozen=True)
+class LinearSchedule:
+    """rl-zoo3's ``lin_<value>``: ``value * progress_remaining``, from ``value`` at the first update to 0.
+
+    SB3 calls a schedule with ``progress_remaining = 1 - steps / total steps``; a resume continues it
+    (the total is the run's). A class, not a closure, so a saved model loads without this module's
+    source changing under it.
+    """
+
+    initial: float
+
+    def __call__(self, progress_remaining: float) -> float:
+        """The value at ``progress_remaining`` (1 at the start of training, 0 at its end)."""
+        return self.initial * progress_remaining
+
+
+def schedules(hyper: dict[str, Any]) -> dict[str, Any]:
+    """``hyper`` with each ``lin_<value>`` of :data:`SCHEDULE_KEYS` as a :class:`LinearSchedule`."""
+    return {key: LinearSchedule(float(value.removeprefix("lin_")))
+            if key in SCHEDULE_KEYS and isinstance(value, str) else value for key, value in hyper.items()}
 
 
 @dataclass(frozen=True)
@@ -101,7 +126,23 @@ def load_hyperparams(path: Path, env_id: str = ENV_ID, algo: str = "ppo") -> dic
     for key in ("policy_kwargs", "normalize"):
         if isinstance(params.get(key), str):
             params[key] = _parse_dict(path, key, params[key])
+    for key in SCHEDULE_KEYS:
+        value = params.get(key)
+        if isinstance(value, str) and not _is_linear_schedule(value):
+            raise ValueError(f"{path}: {key} must be a number or rl-zoo3's lin_<positive number>, "
+                             f"got {value!r}")
     return params
+
+
+def _is_linear_schedule(text: str) -> bool:
+    """Whether ``text`` is ``lin_<value>`` with a finite positive ``value``."""
+    if not text.startswith("lin_"):
+        return False
+    try:
+        value = float(text.removeprefix("lin_"))
+    except ValueError:
+        return False
+    return bool(np.isfinite(value) and value > 0)
 
 
 def _parse_dict(path: Path, key: str, text: str) -> dict[str, Any]:
@@ -379,7 +420,7 @@ def train(settings: TrainSettings) -> Path:
     else:
         model = algorithm(config["policy"], train_env, seed=seed, device="cpu", verbose=0,
                           tensorboard_log=str(run_dir / "tb"), policy_kwargs=config["policy_kwargs"],
-                          **config["hyper"])
+                          **schedules(config["hyper"]))
         _zero_residual(model)  # before training the agent is the base controller
     remaining = config["timesteps"] - model.num_timesteps
     start = time.perf_counter()

@@ -306,12 +306,18 @@ def test_validation_episodes_sets_the_selection_set_and_leaves_training_alone(ti
         train(TrainSettings(resume=checkpoint, timesteps=512, progress_bar=False))
 
 
-def test_resume_from_a_checkpoint_equals_the_uninterrupted_run(tmp_path):
-    """Three rollouts straight through, or one, a checkpoint, a new process-like resume, two more."""
+@pytest.mark.parametrize("learning_rate", [None, "lin_1e-3"])
+def test_resume_from_a_checkpoint_equals_the_uninterrupted_run(tmp_path, learning_rate):
+    """Three rollouts straight through, or one, a checkpoint, a new process-like resume, two more.
+
+    Also with rl-zoo3's linear schedule ``lin_1e-3``: SB3 updates after each rollout of 128 of the
+    384 steps with ``1e-3 * progress_remaining``, 2/3, 1/3 and 0 of it, so the last update's rate is 0.
+    """
     import shutil
 
     hp = tmp_path / "ppo.yml"
-    hp.write_text(TINY_HP.format(steps=384))
+    rate_line = "" if learning_rate is None else f"  learning_rate: {learning_rate}\n"
+    hp.write_text(TINY_HP.format(steps=384) + rate_line)
     common = {"hyperparams": hp, "seed": 7, "eval_freq": 10_000, "checkpoint_freq": 128,
               "progress_bar": False}
     straight = train(TrainSettings(out=tmp_path / "a", run_name="run", **common))
@@ -327,6 +333,11 @@ def test_resume_from_a_checkpoint_equals_the_uninterrupted_run(tmp_path):
         torch.testing.assert_close(a[key], b[key], rtol=0, atol=0, msg=key)
     start = _parameters(checkpoint)
     assert any(not torch.equal(start[k], a[k]) for k in a)  # training did move them
+    from stable_baselines3 import PPO
+
+    for run in (straight, resumed):
+        rate = PPO.load(run / "final" / "model.zip", device="cpu").policy.optimizer.param_groups[0]["lr"]
+        assert rate == (3e-4 if learning_rate is None else 0.0)
 
 
 def test_validation_in_a_worker_equals_sb3_s_eval_callback_in_the_training_process(tmp_path):
@@ -486,6 +497,10 @@ def test_bad_hyperparameter_file_names_the_key_and_the_file(tmp_path):
     with pytest.raises(ValueError, match="FFSMResidualTDE-v0"):
         load_hyperparams(hp, "FFSMResidualTDE-v0")
     assert Path(hp).read_text().startswith("FFSMResidual-v0")
+    for bad in ("lin_-3e-4", "lin_nan", "lin3e-4", "cosine_3e-4"):  # rl-zoo3 knows lin_<positive value>
+        hp.write_text(f"FFSMResidual-v0:\n  clip_range: {bad}\n")
+        with pytest.raises(ValueError, match=f"ppo.yml: clip_range .*got '{bad}'"):
+            load_hyperparams(hp)
 
 
 @pytest.mark.slow
