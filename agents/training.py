@@ -302,7 +302,13 @@ def _callbacks(run_dir: Path, config: dict[str, Any], train_env: Any, settings: 
 
 
 def _continue_learning_curve(evaluation: Any, path: Path, up_to: int) -> None:
-    """On resume, keep the evaluations up to step ``up_to`` and the best return seen so far."""
+    """On resume, keep the evaluations up to step ``up_to`` and the best return seen so far.
+
+    The file is rewritten without the later ones at once, so it never shows evaluations of the
+    abandoned continuation (a resume from an earlier checkpoint) beside the resumed run's.
+    """
+    from agents.validation import write_curve
+
     if up_to <= 0 or not path.is_file():
         return
     curve = np.load(path)
@@ -312,6 +318,8 @@ def _continue_learning_curve(evaluation: Any, path: Path, up_to: int) -> None:
     evaluation.evaluations_length = [list(r) for r in curve["ep_lengths"][keep]]
     if keep.any():
         evaluation.best_mean_reward = float(curve["results"][keep].mean(axis=1).max())
+    if not keep.all():
+        write_curve(path, evaluation)
 
 
 def _record_time(path: Path, seconds: float, start_step: int, end_step: int) -> None:

@@ -82,6 +82,17 @@ def validate_snapshot(snapshot: str) -> tuple[list[Any], list[Any]]:
     return list(returns), list(lengths)  # as EvalCallback keeps them (float32 returns of VecMonitor)
 
 
+def write_curve(path: Path, evaluation: Any) -> None:
+    """Write the learning curve of ``evaluation`` (its ``evaluations_*`` lists) to ``path``, atomically.
+
+    The layout of SB3's ``EvalCallback`` (``timesteps``, ``results``, ``ep_lengths``), so either
+    callback's curve reads the same.
+    """
+    with atomic_file(path, "wb") as f:
+        np.savez(f, timesteps=evaluation.evaluations_timesteps, results=evaluation.evaluations_results,
+                 ep_lengths=evaluation.evaluations_length)
+
+
 class OverlappedValidation(BaseCallback):
     """SB3 callback: validation of snapshots in a worker process, best model to ``run_dir/best``.
 
@@ -159,9 +170,7 @@ class OverlappedValidation(BaseCallback):
         self.evaluations_timesteps.append(step)
         self.evaluations_results.append(returns)
         self.evaluations_length.append(lengths)
-        with atomic_file(self.run_dir / "eval" / "evaluations.npz", "wb") as f:
-            np.savez(f, timesteps=self.evaluations_timesteps, results=self.evaluations_results,
-                     ep_lengths=self.evaluations_length)
+        write_curve(self.run_dir / "eval" / "evaluations.npz", self)
         mean = float(np.mean(returns))
         self.logger.record("eval/mean_reward", mean)
         self.logger.record("eval/mean_ep_length", float(np.mean(lengths)))

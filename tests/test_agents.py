@@ -366,15 +366,29 @@ def test_validation_in_a_worker_equals_sb3_s_eval_callback_in_the_training_proce
     checkpoint = worker / "checkpoints" / "step_000000256"
     copy = tmp_path / "resumed" / "run" / "checkpoints" / checkpoint.name
     shutil.copytree(checkpoint, copy)
-    (copy.parent.parent / "eval").mkdir()
-    np.savez(copy.parent.parent / "eval" / "evaluations.npz",  # the curve as it was at the checkpoint
-             **{key: b[key][b["timesteps"] <= 256] for key in b.files})
+    shutil.copytree(worker / "eval", copy.parent.parent / "eval")  # with the evaluation at 384, redone
     assert json.loads((copy / "config.json").read_text())["validation"]["eval_freq"] == 128
     # on the run's recorded grid: with this settings' 10 000 the curve would stop at 256
     resumed = train(TrainSettings(out=tmp_path / "resumed", resume=copy, **{**common, "eval_freq": 10_000}))
     c = np.load(resumed / "eval" / "evaluations.npz")
     for key in a.files:
         np.testing.assert_array_equal(c[key], b[key], err_msg=key)
+
+
+def test_a_resume_drops_the_evaluations_after_its_checkpoint_from_the_file(tmp_path):
+    """The curve file keeps only what the resumed run continues, before any new validation."""
+    from types import SimpleNamespace
+
+    from agents.training import _continue_learning_curve
+
+    path = tmp_path / "evaluations.npz"
+    results = [[1.0, 3.0], [5.0, 5.0], [9.0, 9.0]]  # means 2, 5, 9: the best (9) is after the checkpoint
+    np.savez(path, timesteps=[128, 256, 384], results=results, ep_lengths=[[10, 10]] * 3)
+    evaluation = SimpleNamespace(best_mean_reward=-np.inf)
+    _continue_learning_curve(evaluation, path, up_to=256)
+    curve = np.load(path)
+    assert list(curve["timesteps"]) == [128, 256] and curve["results"].tolist() == results[:2]
+    assert evaluation.evaluations_timesteps == [128, 256] and evaluation.best_mean_reward == 5.0
 
 
 def test_policy_on_the_plain_env_equals_the_training_interface(tiny_run):
