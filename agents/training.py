@@ -55,8 +55,8 @@ class LinearSchedule:
     """rl-zoo3's ``lin_<value>``: ``value * progress_remaining``, from ``value`` at the first update to 0.
 
     SB3 calls a schedule with ``progress_remaining = 1 - steps / total steps``; a resume continues it
-    (the total is the run's). A class, not a closure, so a saved model loads without this module's
-    source changing under it.
+    (the total is the run's). SB3 pickles the schedule into the saved model; a class pickles by its
+    importable name, where a closure would be pickled by value.
     """
 
     initial: float
