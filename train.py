@@ -24,7 +24,7 @@ from typing import Final, NamedTuple
 
 from agents.env import RESIDUAL_IDS
 from agents.policy import ALGORITHMS
-from agents.training import ENV_ID, VALIDATION_EPISODES, TrainSettings, train
+from agents.training import TrainSettings, train
 from ffsm_lab.backends import BACKENDS, Backend
 from ffsm_lab.cli import seed_list
 
@@ -52,11 +52,13 @@ def parse_command(argv: list[str] | None = None) -> TrainCommand:
     """Parse the command line into a :class:`TrainCommand`."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env-id", default=None, choices=list(RESIDUAL_IDS),
-                   help=f"the residual task (default {ENV_ID}: on TD-LnSMC; "
+                   help=f"the residual task (default {TrainSettings.env_id}: on TD-LnSMC; "
                         "FFSMResidualTDE-v0: on TD-LnSMC + TDE)")
-    p.add_argument("--algo", default=None, choices=list(ALGORITHMS), help="learning algorithm (default ppo)")
+    p.add_argument("--algo", default=None, choices=list(ALGORITHMS),
+                   help=f"learning algorithm (default {TrainSettings.algo})")
     p.add_argument("--timesteps", type=int, help="total agent steps (default: n_timesteps of the file)")
-    p.add_argument("--seed", type=int, default=None, help="seed of PPO, torch and the envs (default 0)")
+    p.add_argument("--seed", type=int, default=None,
+                   help=f"seed of PPO, torch and the envs (default {TrainSettings.seed})")
     p.add_argument("--seeds", type=seed_list, default=None,
                    help="train several seeds: a range 0-4 or a list 0,2,7 (resumable, see above)")
     p.add_argument("--backend", choices=BACKENDS, default="local",
@@ -78,7 +80,8 @@ def parse_command(argv: list[str] | None = None) -> TrainCommand:
                    help="validate in the training process (SB3's EvalCallback) instead of a second "
                         "process beside it (the same numbers)")
     p.add_argument("--validation-episodes", type=int, default=None,
-                   help=f"validation episodes of the best-model selection (default {VALIDATION_EPISODES})")
+                   help="validation episodes of the best-model selection "
+                        f"(default {TrainSettings.validation_episodes})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     a = p.parse_args(argv)
     for name in ("timesteps", "n_envs", "eval_freq", "checkpoint_freq", "workers", "validation_episodes"):
