@@ -68,8 +68,8 @@ class LinearSchedule:
 
 def schedules(hyper: dict[str, Any]) -> dict[str, Any]:
     """``hyper`` with each ``lin_<value>`` of :data:`SCHEDULE_KEYS` as a :class:`LinearSchedule`."""
-    return {key: LinearSchedule(float(value.removeprefix("lin_")))
-            if key in SCHEDULE_KEYS and isinstance(value, str) else value for key, value in hyper.items()}
+    return {key: LinearSchedule(_linear_start(value)) if key in SCHEDULE_KEYS and isinstance(value, str)
+            else value for key, value in hyper.items()}
 
 
 @dataclass(frozen=True)
@@ -128,21 +128,21 @@ def load_hyperparams(path: Path, env_id: str = ENV_ID, algo: str = "ppo") -> dic
             params[key] = _parse_dict(path, key, params[key])
     for key in SCHEDULE_KEYS:
         value = params.get(key)
-        if isinstance(value, str) and not _is_linear_schedule(value):
+        if isinstance(value, str) and _linear_start(value) is None:
             raise ValueError(f"{path}: {key} must be a number or rl-zoo3's lin_<positive number>, "
                              f"got {value!r}")
     return params
 
 
-def _is_linear_schedule(text: str) -> bool:
-    """Whether ``text`` is ``lin_<value>`` with a finite positive ``value``."""
+def _linear_start(text: str) -> float | None:
+    """The ``value`` of rl-zoo3's ``lin_<value>``; ``None`` unless ``text`` is one, finite and positive."""
     if not text.startswith("lin_"):
-        return False
+        return None
     try:
         value = float(text.removeprefix("lin_"))
     except ValueError:
-        return False
-    return bool(np.isfinite(value) and value > 0)
+        return None
+    return value if np.isfinite(value) and value > 0 else None
 
 
 def _parse_dict(path: Path, key: str, text: str) -> dict[str, Any]:
