@@ -16,7 +16,8 @@ FFSMResidual-v0: &residual
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
-  learning_rate: !!float 3e-4
+  # Falls linearly from 3e-4 to 0 over the run (rl-zoo3's schedule syntax; docs/residual_agent.md).
+  learning_rate: lin_3e-4
   normalize: "{'norm_obs': True, 'norm_reward': True}"
   # log_std_init -2: exploration std 0.14 of the residual bound (7 N m) at the start.
   policy_kwargs: "dict(log_std_init=-2.0, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
