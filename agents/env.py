@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import numbers
 from collections.abc import Sequence
 from typing import Any, Final
 
@@ -19,7 +20,9 @@ from gymnasium import spaces
 from agents.core import ResidualCore, base_controller
 from agents.interface import ResidualConfig, observation_size
 from baselines import CONTROLLERS
+from ffsm_gym.checks import as_vector, check_at_most, check_nonnegative
 from ffsm_gym.env import FFSMTrackEnv
+from ffsm_gym.params import MAX_REPORTED
 from ffsm_gym.randomization import Randomization
 
 #: The registered residual-agent ids and the controller under each residual.
@@ -139,8 +142,39 @@ class ScenarioChoice(gym.Env):
         return self.current.step(action)
 
 
+def noise_levels(noise_std: float | Sequence[float]) -> tuple[float, ...]:
+    """The training noise levels of ``noise_std``: one std [rad, rad/s], or a sequence of them.
+
+    With several levels the training plants are split evenly between them (each episode of the
+    Gymnasium env draws one, as it draws its scenario).
+
+    Raises:
+        ValueError: naming ``noise_std`` (and the entry) unless a finite std in ``[0, 1e30]`` or a
+            non-empty sequence of them.
+    """
+    if isinstance(noise_std, bool | np.bool_):
+        raise ValueError(f"noise_std must be a std or a sequence of stds, got {noise_std!r}")
+    if isinstance(noise_std, numbers.Real):
+        values = [("noise_std", noise_std)]
+    else:
+        items = as_vector("noise_std", noise_std)
+        if not items:
+            raise ValueError("noise_std must be a std or a non-empty sequence of stds, got []")
+        values = [(f"noise_std[{i}]", v) for i, v in enumerate(items)]
+    return tuple(check_at_most(name, check_nonnegative(name, v), MAX_REPORTED) for name, v in values)
+
+
+def plant_groups(env_kwargs: dict[str, Any]) -> int:
+    """How many pairs of reference scenario and noise level the residual env keywords ``env_kwargs`` train on.
+
+    A batch of training or validation plants needs at least one plant per pair.
+    """
+    _, physics, scenarios = residual_setup(**env_kwargs)
+    return len(scenarios) * len(noise_levels(physics["noise_std"]))
+
+
 def residual_setup(base: str = "tdlnsmc", randomize: bool = True,
-                   scenarios: Sequence[str] = ("time-varying",), noise_std: float = 0.0,
+                   scenarios: Sequence[str] = ("time-varying",), noise_std: float | Sequence[float] = 0.0,
                    **interface: Any) -> tuple[ResidualConfig, dict[str, Any], tuple[str, ...]]:
     """The residual agent's task from the keywords of a registered id (and of ``env_kwargs`` in the YAML).
 
@@ -148,11 +182,12 @@ def residual_setup(base: str = "tdlnsmc", randomize: bool = True,
         base: the controller under the residual (``"tdlnsmc"``, ``"tdlnsmc-tde"``, ...).
         randomize: draw the disturbance and the model mismatch per episode (``Randomization()``).
         scenarios: the reference scenarios trained on (each sub-env, or each episode, runs one).
-        noise_std: measurement noise std [rad, rad/s].
+        noise_std: measurement noise std [rad, rad/s], or several levels (:func:`noise_levels`).
         **interface: further fields of :class:`ResidualConfig`.
 
     Returns:
-        ``(config, env_kwargs, scenarios)``: the interface, the ``FFSMTrack-v0`` keywords, the scenarios.
+        ``(config, env_kwargs, scenarios)``: the interface, the ``FFSMTrack-v0`` keywords (with
+        several noise levels, ``noise_std`` is their tuple), the scenarios.
 
     Raises:
         ValueError: naming a bad keyword or value.
@@ -167,19 +202,23 @@ def residual_setup(base: str = "tdlnsmc", randomize: bool = True,
     if base not in CONTROLLERS:
         raise ValueError(f"unknown base controller {base!r}; valid: {list(CONTROLLERS)}")
     config = ResidualConfig(base=base, **interface)
-    env_kwargs: dict[str, Any] = {"noise_std": noise_std}
+    levels = noise_levels(noise_std)
+    env_kwargs: dict[str, Any] = {"noise_std": levels[0] if len(levels) == 1 else levels}
     if randomize:
         env_kwargs["randomization"] = Randomization()
     return config, env_kwargs, tuple(scenarios)
 
 
 def make_residual_env(base: str = "tdlnsmc", randomize: bool = True,
-                      scenarios: Sequence[str] = ("time-varying",), noise_std: float = 0.0,
+                      scenarios: Sequence[str] = ("time-varying",), noise_std: float | Sequence[float] = 0.0,
                       **interface: Any) -> gym.Env:
     """The entry point of the registered residual ids (``FFSMResidual-v0``, ``FFSMResidualTDE-v0``).
 
-    Keywords: :func:`residual_setup`. With several scenarios each episode runs one, drawn uniformly.
+    Keywords: :func:`residual_setup`. With several scenarios or noise levels each episode runs one
+    pair of them, drawn uniformly.
     """
     config, env_kwargs, names = residual_setup(base, randomize, scenarios, noise_std, **interface)
-    envs = [ResidualTrackEnv(FFSMTrackEnv(scenario=name, **env_kwargs), config) for name in names]
+    levels = noise_levels(env_kwargs.pop("noise_std"))
+    envs = [ResidualTrackEnv(FFSMTrackEnv(scenario=name, noise_std=level, **env_kwargs), config)
+            for level in levels for name in names]
     return envs[0] if len(envs) == 1 else ScenarioChoice(envs)

@@ -30,7 +30,7 @@ from typing import Any, Final
 import numpy as np
 import yaml
 
-from agents.env import RESIDUAL_IDS, residual_setup
+from agents.env import RESIDUAL_IDS, plant_groups, residual_setup
 from agents.files import read_config, save_agent
 from agents.policy import algorithm_class
 from ffsm_gym.randomization import VALIDATION_SEED, Randomization
@@ -349,6 +349,26 @@ def _zero_residual(model: Any) -> None:
     torch.nn.init.zeros_(head.bias)
 
 
+def _check_counts(config: dict[str, Any]) -> None:
+    """Refuse a run whose counts are not positive, or too few plants for its scenario and noise pairs.
+
+    Raises:
+        ValueError: naming the count (``n_envs``, ``timesteps``, ``validation_episodes``, ``eval_freq``).
+    """
+    counts = {"n_envs": config["n_envs"], "timesteps": config["timesteps"],
+              "validation_episodes": config["validation"]["episodes"],
+              "eval_freq": config["validation"]["eval_freq"]}  # a resume's come from its run
+    for key, value in counts.items():
+        if value < 1:
+            raise ValueError(f"{key} must be positive, got {value}")
+    groups = plant_groups(config["env_kwargs"])
+    for key in ("n_envs", "validation_episodes"):
+        if counts[key] < groups:
+            raise ValueError(f"{key}={counts[key]} is fewer than the {groups} pairs of scenario and noise "
+                             f"level of env_kwargs (scenarios {config['scenarios']}, noise_std "
+                             f"{config['noise_std']}): every pair needs a plant")
+
+
 def train(settings: TrainSettings) -> Path:
     """Train (or resume) a residual agent; return the run directory.
 
@@ -382,12 +402,7 @@ def train(settings: TrainSettings) -> Path:
         params.update(settings.extra)
         config = _run_config(settings, params, hyperparams)
         done = 0
-    counts = {"n_envs": config["n_envs"], "timesteps": config["timesteps"],
-              "validation_episodes": config["validation"]["episodes"],
-              "eval_freq": config["validation"]["eval_freq"]}  # a resume's come from its run
-    for key, value in counts.items():
-        if value < 1:
-            raise ValueError(f"{key} must be positive, got {value}")
+    _check_counts(config)
     algorithm = algorithm_class(config["algo"])
     seed = config["seed"]
     stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime())

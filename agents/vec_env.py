@@ -17,30 +17,56 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from agents.core import ResidualCore, base_controller
+from agents.env import noise_levels
 from agents.interface import ResidualConfig, observation_size
 from ffsm_gym.vector import FFSMTrackVectorEnv
 
 
-class ScenarioMix:
-    """Batched plants of several scenarios behind one batch: sub-env ``i`` runs ``scenarios[i % S]``.
+def default_groups(num_envs: int, n_scenarios: int, n_noise: int = 1) -> list[int]:
+    """The group of each sub-env: sub-env ``i`` runs scenario ``i % S`` at noise level ``(i // S) % L``.
 
-    It offers the part of :class:`~ffsm_gym.vector.FFSMTrackVectorEnv` the residual loop uses
-    (``reset`` with per-sub-env seeds or a ``reset_mask``, ``step``, ``template``), each scenario's
-    sub-environments stepped as one batch. ``scenario_of`` gives sub-env ``i``'s scenario index.
+    Group ``g`` is scenario ``g % S`` at noise level ``g // S``; with one noise level the group is the
+    scenario index.
+    """
+    return [i % n_scenarios + n_scenarios * ((i // n_scenarios) % n_noise) for i in range(num_envs)]
+
+
+class ScenarioMix:
+    """Batched plants of several scenarios and noise levels behind one batch.
+
+    Sub-env ``i`` is in group ``group_of[i]`` (default :func:`default_groups`): group ``g`` runs
+    ``scenarios[g % S]`` with measurement noise std ``noise_std[g // S]``. It offers the part of
+    :class:`~ffsm_gym.vector.FFSMTrackVectorEnv` the residual loop uses (``reset`` with per-sub-env
+    seeds or a ``reset_mask``, ``step``, ``template``), each group's sub-environments stepped as one
+    batch.
+
+    Args:
+        num_envs: number of plants.
+        scenarios: the reference scenarios.
+        group_of: each sub-env's group (default :func:`default_groups`).
+        noise_std: one noise std [rad, rad/s] or a sequence of levels (see :func:`noise_levels`).
+        **env_kwargs: the other keywords of :class:`~ffsm_gym.vector.FFSMTrackVectorEnv`.
+
+    Raises:
+        ValueError: if a group has no sub-env, or naming a bad noise level.
     """
 
-    def __init__(self, num_envs: int, scenarios: Sequence[str], scenario_of: Sequence[int] | None = None,
-                 **env_kwargs: Any) -> None:
+    def __init__(self, num_envs: int, scenarios: Sequence[str], group_of: Sequence[int] | None = None,
+                 noise_std: float | Sequence[float] = 0.0, **env_kwargs: Any) -> None:
         if not scenarios:
             raise ValueError("scenarios must name at least one scenario")
-        of = np.array([i % len(scenarios) for i in range(num_envs)] if scenario_of is None else scenario_of)
+        levels = noise_levels(noise_std)
+        n_groups = len(scenarios) * len(levels)
+        of = np.array(default_groups(num_envs, len(scenarios), len(levels)) if group_of is None else group_of)
         self.num_envs = num_envs
-        self.groups = [np.flatnonzero(of == g) for g in range(len(scenarios))]
+        self.groups = [np.flatnonzero(of == g) for g in range(n_groups)]
         if any(len(idx) == 0 for idx in self.groups):
-            raise ValueError(f"num_envs={num_envs} leaves a scenario of {list(scenarios)} without a sub-env")
-        self.envs = [FFSMTrackVectorEnv(len(idx), scenario=name, **env_kwargs)
-                     for name, idx in zip(scenarios, self.groups, strict=True)]
-        #: The first scenario's template env (the configuration they share but the reference).
+            raise ValueError(f"num_envs={num_envs} leaves a pair of scenarios {list(scenarios)} x "
+                             f"noise_std {list(levels)} without a sub-env (needs at least {n_groups})")
+        self.envs = [FFSMTrackVectorEnv(len(idx), scenario=scenarios[g % len(scenarios)],
+                                        noise_std=levels[g // len(scenarios)], **env_kwargs)
+                     for g, idx in enumerate(self.groups)]
+        #: The first group's template env (the configuration they share but the reference and noise).
         self.template = self.envs[0].template
         self._obs = np.zeros((num_envs, self.template.observation_space.shape[0]), np.float32)
 
@@ -86,7 +112,8 @@ class ResidualVecEnv(VecEnv):
     Args:
         num_envs: number of plants.
         config: the residual interface settings.
-        scenarios: the reference scenarios; sub-env ``i`` runs ``scenarios[i % len(scenarios)]``.
+        scenarios: the reference scenarios; sub-env ``i`` runs ``scenarios[i % len(scenarios)]``
+            (and, with several noise levels in ``noise_std``, the level of :func:`default_groups`).
         fixed_seeds: seed every :meth:`reset` with these (one per sub-env) instead of the seeds of
             :meth:`seed` (once) and the continuing streams after: a fixed validation set.
         **env_kwargs: keywords of :class:`ffsm_gym.env.FFSMTrackEnv` (e.g. ``randomization``).
@@ -103,7 +130,11 @@ class ResidualVecEnv(VecEnv):
         # With a relative reward, sub-env N + i is the shadow of sub-env i: the same scenario and seed
         # (so the same plant, disturbance and noise draws), under the base controller alone.
         self.relative = self.config.relative
-        of = [i % len(scenarios) for i in range(num_envs)]
+        levels = noise_levels(env_kwargs.get("noise_std", 0.0))
+        if num_envs < (pairs := len(scenarios) * len(levels)):
+            raise ValueError(f"num_envs={num_envs} is fewer than the {pairs} pairs of scenario "
+                             f"{list(scenarios)} and noise level {list(levels)}: every pair needs a plant")
+        of = default_groups(num_envs, len(scenarios), len(levels))
         self.physics = ScenarioMix(2 * num_envs if self.relative else num_envs, tuple(scenarios),
                                    of * 2 if self.relative else of, **env_kwargs)
         tpl = self.physics.template

@@ -221,17 +221,23 @@ def test_the_observed_estimate_is_the_period_mean_of_the_time_delay_formula():
     np.testing.assert_allclose(d_field, np.mean(estimates, axis=0), rtol=1e-5, atol=1e-3)
 
 
-def test_the_batched_training_env_equals_the_single_wrapper_for_every_sub_env():
-    config, physics, scenarios = residual_setup(randomize=True, scenarios=("time-varying", "constant"))
+@pytest.mark.parametrize("noise_std", [0.0, (0.0, 0.01)])
+def test_the_batched_training_env_equals_the_single_wrapper_for_every_sub_env(noise_std):
+    # With two noise levels sub-env i runs scenario i % 2 at level i // 2 (the documented grouping);
+    # equal rewards also mean each shadow plant has its agent's noise level and draws.
+    config, physics, scenarios = residual_setup(randomize=True, scenarios=("time-varying", "constant"),
+                                                noise_std=noise_std)
     vec = ResidualVecEnv(4, config, scenarios=scenarios, fixed_seeds=[5, 6, 7, 8], duration=DURATION,
                          **physics)
     obs_v = vec.reset()
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, (30, 4, 3)).astype(np.float32)
+    levels = np.atleast_1d(noise_std)
     singles = []
     for i in range(4):
         env = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION, scenario=scenarios[i % 2],
-                                        **physics), config)
+                                        randomization=physics["randomization"],
+                                        noise_std=float(levels[(i // 2) % len(levels)])), config)
         singles.append((env, env.reset(seed=5 + i)[0]))
     for i, (_, obs_s) in enumerate(singles):
         np.testing.assert_array_equal(obs_v[i], obs_s)
@@ -244,6 +250,17 @@ def test_the_batched_training_env_equals_the_single_wrapper_for_every_sub_env():
             assert rew_v[i] == np.float32(rew_s)
             assert done_v[i] == (term or trunc)
     assert done_v.all() and infos[1]["TimeLimit.truncated"] and "terminal_observation" in infos[1]
+
+
+def test_the_gymnasium_env_draws_each_episode_s_scenario_and_noise_level():
+    env = gym.make("FFSMResidual-v0", scenarios=["time-varying", "constant"], noise_std=[0.0, 0.02])
+    drawn = set()
+    for seed in range(40):
+        env.reset(seed=seed)
+        plant = env.unwrapped.current.unwrapped
+        drawn.add((plant.scenario.name, plant.noise_std))
+        assert env.unwrapped.current.shadow_env.noise_std == plant.noise_std
+    assert drawn == {(name, level) for name in ("time-varying", "constant") for level in (0.0, 0.02)}
 
 
 @pytest.fixture(scope="module")
@@ -494,11 +511,30 @@ def test_a_model_of_another_interface_version_is_refused_by_name(tiny_run, tmp_p
         (lambda: ResidualTrackEnv(gym.make("Pendulum-v1")), "FFSMTrack"),
         (lambda: residual_setup(windiness=3), "windiness"),
         (lambda: residual_setup(base="pid"), "pid"),
+        (lambda: residual_setup(noise_std=[]), "noise_std"),
+        (lambda: residual_setup(noise_std=[0.0, -0.01]), r"noise_std\[1\]"),
+        (lambda: residual_setup(noise_std="0.01"), "noise_std"),
     ],
 )
 def test_bad_configuration_raises(make, field):
     with pytest.raises(ValueError, match=field):
         make()
+
+
+@pytest.mark.parametrize(("n_envs", "episodes", "field"),
+                         [(2, 4, "n_envs=2"), (4, 3, "validation_episodes=3")])
+def test_too_few_plants_for_the_scenario_and_noise_pairs_are_refused_before_training(
+        tmp_path, n_envs, episodes, field):
+    hp = tmp_path / "ppo.yml"
+    hp.write_text(TINY_HP.format(steps=128).replace("n_envs: 2", f"n_envs: {n_envs}")
+                  + "    scenarios: [time-varying, constant]\n    noise_std: [0.0, 0.01]\n")
+    settings = TrainSettings(out=tmp_path / "runs", hyperparams=hp, validation_episodes=episodes,
+                             progress_bar=False)
+    with pytest.raises(ValueError, match=f"{field} is fewer than the 4 pairs"):
+        train(settings)
+    assert not (tmp_path / "runs").exists()
+    with pytest.raises(ValueError, match="num_envs=3 is fewer than the 4 pairs"):
+        ResidualVecEnv(3, scenarios=("time-varying", "constant"), noise_std=(0.0, 0.01))
 
 
 def test_bad_hyperparameter_file_names_the_key_and_the_file(tmp_path):
