@@ -145,8 +145,8 @@ class ScenarioChoice(gym.Env):
 def noise_levels(noise_std: float | Sequence[float]) -> tuple[float, ...]:
     """The training noise levels of ``noise_std``: one std [rad, rad/s], or a sequence of them.
 
-    With several levels the training plants are split evenly between them (each episode of the
-    Gymnasium env draws one, as it draws its scenario).
+    With several levels the training plants take them in turn (:func:`agents.vec_env.default_groups`;
+    each episode of the Gymnasium env draws one, as it draws its scenario).
 
     Raises:
         ValueError: naming ``noise_std`` (and the entry) unless a finite std in ``[0, 1e30]`` or a
@@ -164,13 +164,17 @@ def noise_levels(noise_std: float | Sequence[float]) -> tuple[float, ...]:
     return tuple(check_at_most(name, check_nonnegative(name, v), MAX_REPORTED) for name, v in values)
 
 
-def plant_groups(env_kwargs: dict[str, Any]) -> int:
-    """How many pairs of reference scenario and noise level the residual env keywords ``env_kwargs`` train on.
+def check_pairs(name: str, count: int, scenarios: Sequence[str], levels: Sequence[float]) -> None:
+    """Refuse ``count`` plants (the option ``name``) if fewer than the pairs of scenario and noise level.
 
     A batch of training or validation plants needs at least one plant per pair.
+
+    Raises:
+        ValueError: naming ``name`` and ``count``.
     """
-    _, physics, scenarios = residual_setup(**env_kwargs)
-    return len(scenarios) * len(noise_levels(physics["noise_std"]))
+    if count < (pairs := len(scenarios) * len(levels)):
+        raise ValueError(f"{name}={count} is fewer than the {pairs} pairs of scenario {list(scenarios)} "
+                         f"and noise level {list(levels)}: every pair needs a plant")
 
 
 def residual_setup(base: str = "tdlnsmc", randomize: bool = True,

@@ -30,7 +30,7 @@ from typing import Any, Final
 import numpy as np
 import yaml
 
-from agents.env import RESIDUAL_IDS, plant_groups, residual_setup
+from agents.env import RESIDUAL_IDS, check_pairs, noise_levels, residual_setup
 from agents.files import read_config, save_agent
 from agents.policy import algorithm_class
 from ffsm_gym.randomization import VALIDATION_SEED, Randomization
@@ -361,12 +361,9 @@ def _check_counts(config: dict[str, Any]) -> None:
     for key, value in counts.items():
         if value < 1:
             raise ValueError(f"{key} must be positive, got {value}")
-    groups = plant_groups(config["env_kwargs"])
+    levels = noise_levels(config["noise_std"])
     for key in ("n_envs", "validation_episodes"):
-        if counts[key] < groups:
-            raise ValueError(f"{key}={counts[key]} is fewer than the {groups} pairs of scenario and noise "
-                             f"level of env_kwargs (scenarios {config['scenarios']}, noise_std "
-                             f"{config['noise_std']}): every pair needs a plant")
+        check_pairs(key, counts[key], config["scenarios"], levels)
 
 
 def train(settings: TrainSettings) -> Path:

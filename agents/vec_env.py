@@ -17,7 +17,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from agents.core import ResidualCore, base_controller
-from agents.env import noise_levels
+from agents.env import check_pairs, noise_levels
 from agents.interface import ResidualConfig, observation_size
 from ffsm_gym.vector import FFSMTrackVectorEnv
 
@@ -131,9 +131,7 @@ class ResidualVecEnv(VecEnv):
         # (so the same plant, disturbance and noise draws), under the base controller alone.
         self.relative = self.config.relative
         levels = noise_levels(env_kwargs.get("noise_std", 0.0))
-        if num_envs < (pairs := len(scenarios) * len(levels)):
-            raise ValueError(f"num_envs={num_envs} is fewer than the {pairs} pairs of scenario "
-                             f"{list(scenarios)} and noise level {list(levels)}: every pair needs a plant")
+        check_pairs("num_envs", num_envs, scenarios, levels)
         of = default_groups(num_envs, len(scenarios), len(levels))
         self.physics = ScenarioMix(2 * num_envs if self.relative else num_envs, tuple(scenarios),
                                    of * 2 if self.relative else of, **env_kwargs)
