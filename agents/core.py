@@ -64,6 +64,9 @@ class _Memory:
     has_tau: np.ndarray  #: bool ``(B,)``: ``tau`` and ``tau_base`` belong to this episode
     base_sq: np.ndarray  #: the shadow's ISE of the episode so far, per joint [rad^2 s] (``episode_scales``)
     base_abs: np.ndarray  #: the shadow's IAE of the episode so far, per joint [rad s] (``episode_scales``)
+    #: ``[e, edot, S]`` of this period's measurements, summed ``(B, 3 n)`` (``period_means``)
+    signal_total: np.ndarray
+    samples: np.ndarray  #: ``(B,)``: how many (``period_means``)
 
     @classmethod
     def zeros(cls, b: int, n: int, actions: int) -> _Memory:
@@ -71,7 +74,8 @@ class _Memory:
             return np.zeros((b, n))
 
         return cls(z(), np.zeros((b, actions)), np.zeros((b, actions)), z(), z(), z(), np.zeros(b, bool), z(),
-                   z(), np.zeros(b), z(), z(), z(), z(), z(), np.zeros(b, bool), z(), z())
+                   z(), np.zeros(b), z(), z(), z(), z(), z(), np.zeros(b, bool), z(), z(),
+                   np.zeros((b, 3 * n)), np.zeros(b))
 
     def mean(self) -> np.ndarray:
         """The mean raw estimate of the current period [N m] (zero before its first sample)."""
@@ -151,16 +155,34 @@ class ResidualCore:
         mem.qdot[:], mem.q[:] = o.qdot, o.q
         mem.base = self.controller.predict(obs, episode_start=start)[0]
         mem.surface[:] = self.controller.last_surface
+        if self.config.period_means:
+            fresh = np.ones(b, dtype=bool) if active is None else start | active
+            mem.signal_total[start], mem.samples[start] = 0.0, 0.0
+            signals = np.concatenate([o.q - o.qr, o.qdot - o.qr_dot, mem.surface], axis=1)
+            mem.signal_total[fresh] += signals[fresh]
+            mem.samples[fresh] += 1.0
+
+    def _signals(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The observed ``e``, ``edot``, ``S``: the last sample's, or the period's means (``period_means``).
+
+        ``obs`` is the measurement given to the last :meth:`begin`.
+        """
+        n = self.n
+        if self.config.period_means:
+            mean = self.memory.signal_total / np.maximum(self.memory.samples, 1.0)[:, None]
+            return mean[:, :n], mean[:, n:2 * n], mean[:, 2 * n:]
+        o = split_observation(obs, n)
+        return o.q - o.qr, o.qdot - o.qr_dot, self.controller.last_surface
 
     def observe(self, obs: np.ndarray) -> np.ndarray:
         """Agent observations ``(B, D)`` at the physical observations ``obs`` (after :meth:`begin`)."""
         cfg, mem = self.config, self.memory
         o = split_observation(obs, self.n)
-        e = o.q - o.qr
-        surface = self.controller.last_surface
-        parts = [e / cfg.error_scale, (o.qdot - o.qr_dot) / cfg.rate_scale, surface / cfg.surface_scale,
+        e, edot, surface = self._signals(obs)
+        estimate = [mem.mean() / cfg.estimate_scale, mem.previous_mean / cfg.estimate_scale]
+        parts = [e / cfg.error_scale, edot / cfg.rate_scale, surface / cfg.surface_scale,
                  mem.base, mem.residual, mem.previous_error / cfg.error_scale,
-                 mem.mean() / cfg.estimate_scale, mem.previous_mean / cfg.estimate_scale, o.qr_ddot,
+                 *(estimate if cfg.observe_estimate else []), o.qr_ddot,
                  np.cos(o.q[:, 1:]), np.sin(o.q[:, 1:])]
         return np.concatenate(parts, axis=1).astype(np.float32)
 
@@ -172,13 +194,13 @@ class ResidualCore:
         """
         mem = self.memory
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1, self.actions), -1.0, 1.0)
-        o = split_observation(obs, self.n)
         mask = np.ones(a.shape[0], dtype=bool) if mask is None else mask
         mem.previous_action[mask] = mem.residual[mask]
         mem.residual[mask] = a[mask]
-        mem.previous_error[mask] = (o.q - o.qr)[mask]
+        mem.previous_error[mask] = self._signals(obs)[0][mask]
         mem.previous_mean[mask] = mem.mean()[mask]
         mem.total[mask], mem.count[mask] = 0.0, 0.0
+        mem.signal_total[mask], mem.samples[mask] = 0.0, 0.0
 
     def command(self) -> np.ndarray:
         """The normalized torque of this physics step: base plus held residual, float64 ``(B, n)``.

@@ -15,7 +15,7 @@ Both are added to the controller's torque; the plant saturates the sum once (the
 clip). Without ``gain_limit`` the action is ``b`` alone.
 
 Agent observation (float32, :func:`observation_size`: ``9 n + 2 (n - 1)`` = 31 for the 2-link chain,
-``n`` more with a gain action),
+``n`` more with a gain action, ``2 n`` fewer without the estimate),
 in the order of :data:`OBSERVATION_FIELDS`:
 
 =========================  =====================================================  ======================
@@ -35,6 +35,15 @@ field                      meaning                                              
 ``cos q_j, sin q_j``       joint angles ``j >= 1`` (the mass matrix depends on    1
                            them)
 =========================  =====================================================  ======================
+
+With ``period_means = True`` (a **choice**, for measurement noise) ``e``, ``edot``, ``S`` and ``e_prev``
+are the means of the ``K = period`` measurements of the agent period that just ended (at an episode's
+first step, that step's) instead of the last sample: independent noise in them falls by ``sqrt(K)``,
+and a noise-free signal lags by about ``(K - 1) dt / 2``. ``tau_base`` stays the torque about to be
+applied.
+
+With ``observe_estimate = False`` (a **choice**) the fields ``d`` and ``d_prev`` are left out
+(``2 n`` fewer entries).
 
 ``d`` is what time-delay control uses (:mod:`baselines.tde`), from the measured rates and the
 command actually sent: at each physics step ``k``,
@@ -124,6 +133,11 @@ class ResidualConfig:
     #: **choice**: weigh each joint's error terms by the shadow's own running ISE and IAE of the
     #: episode instead of the fixed ``sq_scale``/``abs_scale`` (see the module docstring; needs ``relative``)
     episode_scales: bool = False
+    #: **choice**: observe ``e``, ``edot``, ``S`` and ``e_prev`` as their means over the agent period's
+    #: measurements instead of the last sample (see the module docstring)
+    period_means: bool = False
+    #: **choice**: observe the time-delay estimate ``d`` and ``d_prev`` (``False``: left out)
+    observe_estimate: bool = True
 
     def __post_init__(self) -> None:
         if isinstance(self.period, bool) or not isinstance(self.period, int | np.integer) or self.period < 1:
@@ -141,7 +155,7 @@ class ResidualConfig:
             object.__setattr__(self, name, value)
         for name in ("w_sq", "w_abs", "w_residual", "w_change", "w_variation"):
             object.__setattr__(self, name, check_nonnegative(name, getattr(self, name)))
-        for name in ("relative", "episode_scales"):
+        for name in ("relative", "episode_scales", "period_means", "observe_estimate"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.episode_scales and not self.relative:
@@ -169,4 +183,5 @@ class ResidualConfig:
 def observation_size(n: int, config: ResidualConfig | None = None) -> int:
     """Length of the agent observation for ``n`` coordinates (``a_prev`` is an action wide)."""
     action = n if config is None else config.action_size(n)
-    return 8 * n + action + 2 * (n - 1)
+    estimate = 0 if config is not None and not config.observe_estimate else 2 * n
+    return 6 * n + estimate + action + 2 * (n - 1)

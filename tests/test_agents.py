@@ -4,6 +4,7 @@ Its torque, its reward, its observation's estimate, the interfaces' agreement, t
 loading, the shipped models, bad configuration.
 """
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -19,6 +20,7 @@ import ffsm_gym  # noqa: E402, F401
 from agents import ResidualConfig, ResidualTrackEnv, load_policy, shipped_model  # noqa: E402
 from agents.core import REWARD_TERMS, ResidualCore  # noqa: E402
 from agents.env import residual_setup  # noqa: E402
+from agents.policy import ResidualPolicy  # noqa: E402
 from agents.training import TrainSettings, load_hyperparams, train  # noqa: E402
 from agents.vec_env import ResidualVecEnv  # noqa: E402
 from baselines import make_controller  # noqa: E402
@@ -44,6 +46,21 @@ def base_trajectory(name="tdlnsmc", seed=0, every=10, **env_kwargs):
     return np.array(qs)
 
 
+def spy_steps(inner):
+    """Replace ``inner.step`` by one that records ``(action, observation, info)`` of every physics step."""
+    calls = []
+    real_step = inner.step
+
+    def step(action):
+        out = real_step(action)
+        info = {k: np.copy(v) if isinstance(v, np.ndarray) else v for k, v in out[4].items()}
+        calls.append((np.asarray(action, dtype=float).copy(), out[0].astype(float), info))
+        return out
+
+    inner.step = step
+    return calls
+
+
 @pytest.mark.parametrize("base", ["tdlnsmc", "tdlnsmc-tde"])
 def test_zero_residual_is_the_base_controller_exactly(base):
     env = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION), ResidualConfig(base=base))
@@ -65,18 +82,11 @@ def test_the_residual_torque_is_held_and_added_to_the_base_command():
     inner = gym.make("FFSMTrack-v0", duration=DURATION, disturbance=None)
     env = ResidualTrackEnv(inner, config)
     env.reset(seed=1)
-    commands = []
-    real_step = inner.step
-
-    def spy(action):
-        out = real_step(action)
-        commands.append(out[4]["tau_command"].copy())
-        return out
-
-    inner.step = spy
+    calls = spy_steps(inner)
     b = np.array([0.5, -0.25, 0.1])
     base = env.core.memory.base.astype(np.float64)
     _, _, _, _, info = env.step(b)
+    commands = [step_info["tau_command"] for _, _, step_info in calls]
     assert len(commands) == config.period and info["t"] == pytest.approx(config.period * 1e-3)
     np.testing.assert_allclose(commands[0], base[0] * 500.0 + 40.0 * b, rtol=0, atol=1e-9)
     np.testing.assert_allclose(info["tau_command"], info["tau_base"] + 40.0 * b, rtol=0, atol=1e-9)
@@ -194,22 +204,12 @@ def test_the_observed_estimate_is_the_period_mean_of_the_time_delay_formula():
     model = inner.unwrapped.nominal_model
     env = ResidualTrackEnv(inner, cfg)
     env.reset(seed=2)
-    last = {}
-    calls = []
-    real_step = inner.step
-
-    def spy(action):
-        out = real_step(action)
-        calls.append((np.asarray(action, dtype=float).copy(), out[0].astype(float)))
-        last["obs"] = out[0].astype(float)
-        return out
-
-    inner.step = spy
+    calls = spy_steps(inner)
     env.step(np.zeros(3))  # a first period: afterwards every sample has a previous measurement
-    before = last["obs"]
+    before = calls[-1][1]
     calls.clear()
     obs, *_ = env.step(np.array([0.2, -0.1, 0.3]))
-    measurements = [before] + [o for _, o in calls]
+    measurements = [before] + [o for _, o, _ in calls]
     estimates = []
     for k in range(1, len(measurements)):
         o_prev, o = measurements[k - 1], measurements[k]
@@ -221,12 +221,51 @@ def test_the_observed_estimate_is_the_period_mean_of_the_time_delay_formula():
     np.testing.assert_allclose(d_field, np.mean(estimates, axis=0), rtol=1e-5, atol=1e-3)
 
 
-@pytest.mark.parametrize("noise_std", [0.0, (0.0, 0.01)])
-def test_the_batched_training_env_equals_the_single_wrapper_for_every_sub_env(noise_std):
+def test_period_means_observe_the_mean_of_the_period_s_measurements():
+    """With ``period_means`` the ``e``, ``edot`` and ``e_prev`` fields are means over the period.
+
+    After a period of ``K`` physics steps they are the means of ``q - qr`` and ``qdot - qr_dot`` over
+    the period's measurements ``k = 1..K`` (from the plant's own observations, noisy here so that
+    a mean and a last sample differ), and ``e_prev`` one period later is the first period's mean.
+    """
+    cfg = ResidualConfig(period=5, period_means=True)
+    inner = gym.make("FFSMTrack-v0", duration=DURATION, noise_std=0.01)
+    env = ResidualTrackEnv(inner, cfg)
+    env.reset(seed=2)
+    calls = spy_steps(inner)
+    env.step(np.zeros(3))
+    calls.clear()
+    obs, *_ = env.step(np.array([0.2, -0.1, 0.3]))
+    m = np.array([o for _, o, _ in calls])
+    e, edot = m[:, 0:3] - m[:, 6:9], m[:, 3:6] - m[:, 9:12]
+    # tolerance: the fields are float32 (about 1e-7 relative)
+    np.testing.assert_allclose(obs[0:3] * cfg.error_scale, e.mean(axis=0), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(obs[3:6] * cfg.rate_scale, edot.mean(axis=0), rtol=1e-5, atol=1e-7)
+    assert np.abs(e.mean(axis=0) - e[-1]).max() > 1e-3  # the last sample would fail the check above
+    obs, *_ = env.step(np.zeros(3))
+    np.testing.assert_allclose(obs[15:18] * cfg.error_scale, e.mean(axis=0), rtol=1e-5, atol=1e-7)
+
+
+def test_without_the_estimate_the_observation_is_the_default_one_less_d_and_d_prev():
+    rng = np.random.default_rng(1)
+    actions = rng.uniform(-1, 1, (4, 3))
+    full = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION), ResidualConfig())
+    short = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION),
+                             ResidualConfig(observe_estimate=False))
+    assert short.observation_space.shape == (25,)
+    observed = [(full.reset(seed=4)[0], short.reset(seed=4)[0])]
+    observed += [(full.step(a)[0], short.step(a)[0]) for a in actions]
+    for o_full, o_short in observed:  # d and d_prev are entries 18-23 (after e_prev)
+        np.testing.assert_array_equal(np.concatenate([o_full[:18], o_full[24:]]), o_short)
+
+
+@pytest.mark.parametrize(("noise_std", "period_means"),
+                         [(0.0, False), ((0.0, 0.01), False), ((0.0, 0.01), True)])
+def test_the_batched_training_env_equals_the_single_wrapper_for_every_sub_env(noise_std, period_means):
     # With two noise levels sub-env i runs scenario i % 2 at level i // 2 (the documented grouping);
     # equal rewards also mean each shadow plant has its agent's noise level and draws.
     config, physics, scenarios = residual_setup(randomize=True, scenarios=("time-varying", "constant"),
-                                                noise_std=noise_std)
+                                                noise_std=noise_std, period_means=period_means)
     vec = ResidualVecEnv(4, config, scenarios=scenarios, fixed_seeds=[5, 6, 7, 8], duration=DURATION,
                          **physics)
     obs_v = vec.reset()
@@ -408,10 +447,14 @@ def test_a_resume_drops_the_evaluations_after_its_checkpoint_from_the_file(tmp_p
     assert evaluation.evaluations_timesteps == [128, 256] and evaluation.best_mean_reward == 5.0
 
 
-def test_policy_on_the_plain_env_equals_the_training_interface(tiny_run):
+@pytest.mark.parametrize(("noise_std", "period_means"), [(0.0, False), (0.01, True)])
+def test_policy_on_the_plain_env_equals_the_training_interface(tiny_run, noise_std, period_means):
     """ResidualPolicy (1 ms, for evaluation) and ResidualTrackEnv + model (training) agree to the bit."""
-    env = gym.make("FFSMTrack-v0", duration=DURATION)
+    env = gym.make("FFSMTrack-v0", duration=DURATION, noise_std=noise_std)
     policy = load_policy(env, tiny_run / "final")
+    if period_means:  # the same weights behind the other observation
+        policy = ResidualPolicy(policy.model, policy.normalize, policy.core.controller,
+                                dataclasses.replace(policy.config, period_means=True))
     with torch.no_grad():  # make the residual clearly non-zero
         policy.model.policy.action_net.bias.fill_(0.4)
     obs, _ = env.reset(seed=0)
@@ -421,7 +464,8 @@ def test_policy_on_the_plain_env_equals_the_training_interface(tiny_run):
         obs, _, _, _, info = env.step(action)
         if k % 10 == 9:
             q_policy.append(info["q"].copy())
-    wrapped = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION), policy.config)
+    wrapped = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION, noise_std=noise_std),
+                               policy.config)
     agent_obs, _ = wrapped.reset(seed=0)
     q_train, done = [], False
     while not done:
@@ -430,7 +474,7 @@ def test_policy_on_the_plain_env_equals_the_training_interface(tiny_run):
         q_train.append(info["q"].copy())
         done = terminated or truncated
     np.testing.assert_array_equal(np.array(q_policy), np.array(q_train))
-    assert np.abs(np.array(q_train) - base_trajectory()).max() > 1e-4  # the residual acted
+    assert np.abs(np.array(q_train) - base_trajectory(noise_std=noise_std)).max() > 1e-4  # the residual acted
 
 
 @pytest.mark.slow
@@ -506,6 +550,8 @@ def test_a_model_of_another_interface_version_is_refused_by_name(tiny_run, tmp_p
         (lambda: ResidualConfig(gain_limit=-1.0), "gain_limit"),
         (lambda: ResidualConfig(relative="yes"), "relative"),
         (lambda: ResidualConfig(episode_scales=1), "episode_scales"),
+        (lambda: ResidualConfig(period_means="yes"), "period_means"),
+        (lambda: ResidualConfig(observe_estimate=0), "observe_estimate"),
         (lambda: ResidualConfig(episode_scales=True, relative=False), "episode_scales"),
         (lambda: ResidualConfig.from_seconds(0.0105, 0.001), "whole number"),
         (lambda: ResidualTrackEnv(gym.make("Pendulum-v1")), "FFSMTrack"),
