@@ -29,3 +29,12 @@ FFSMResidual-v0: &residual
 
 FFSMResidualTDE-v0:
   <<: *residual
+  # The merge is shallow: the whole env_kwargs block. This agent observes the period means of e, edot
+  # and S and not the time-delay estimate (docs/residual_agent.md, "Observing less noise").
+  env_kwargs:
+    period: 10
+    residual_limit: 50.0
+    randomize: true
+    scenarios: [time-varying, constant]
+    period_means: true
+    observe_estimate: false
