@@ -9,7 +9,7 @@ from gymnasium.envs.registration import registry as gym_registry
 
 from agents.core import REWARD_TERMS, ResidualCore, base_controller
 from agents.env import RESIDUAL_IDS, ResidualTrackEnv, make_residual_env, residual_setup
-from agents.interface import OBSERVATION_FIELDS, ResidualConfig, observation_size
+from agents.interface import OBSERVATION_FIELDS, ResidualConfig, observation_fields, observation_size
 from agents.policy import ResidualPolicy, load_policy, shipped_model
 from agents.registry import LEARNED, LearnedPolicySpec
 
@@ -30,6 +30,7 @@ __all__ = [
     "base_controller",
     "load_policy",
     "make_residual_env",
+    "observation_fields",
     "observation_size",
     "residual_setup",
     "shipped_model",

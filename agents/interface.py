@@ -16,7 +16,7 @@ clip). Without ``gain_limit`` the action is ``b`` alone.
 
 Agent observation (float32, :func:`observation_size`: ``9 n + 2 (n - 1)`` = 31 for the 2-link chain,
 ``n`` more with a gain action, ``2 n`` fewer without the estimate),
-in the order of :data:`OBSERVATION_FIELDS`:
+in the order of :data:`OBSERVATION_FIELDS` (:func:`observation_fields` for a given config):
 
 =========================  =====================================================  ======================
 field                      meaning                                                scale
@@ -178,6 +178,13 @@ class ResidualConfig:
         if period < 1 or abs(period * dt - agent_dt) > 1e-9 * agent_dt:
             raise ValueError(f"agent_dt={agent_dt} s must be a whole number of physics steps of dt={dt} s")
         return cls(period=period, **kwargs)
+
+
+def observation_fields(config: ResidualConfig | None = None) -> tuple[str, ...]:
+    """The observation's fields for ``config``, in order: :data:`OBSERVATION_FIELDS` less those left out."""
+    if config is not None and not config.observe_estimate:
+        return tuple(f for f in OBSERVATION_FIELDS if f not in ("d", "d_prev"))
+    return OBSERVATION_FIELDS
 
 
 def observation_size(n: int, config: ResidualConfig | None = None) -> int:

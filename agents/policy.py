@@ -18,7 +18,7 @@ import numpy as np
 
 from agents.core import ResidualCore, base_controller
 from agents.files import read_config
-from agents.interface import OBSERVATION_FIELDS, ResidualConfig, observation_size
+from agents.interface import ResidualConfig, observation_fields, observation_size
 
 #: The algorithms a saved agent may have been trained with: ``config.json``'s ``algo`` -> (module, class).
 ALGORITHMS: Final = {"ppo": ("stable_baselines3", "PPO"), "sac": ("stable_baselines3", "SAC"),
@@ -163,8 +163,8 @@ def load_policy(env: Any, directory: str | Path | None = None) -> ResidualPolicy
     if model.observation_space.shape != expected:
         raise ValueError(f"{directory}: the model observes {model.observation_space.shape[0]} entries but "
                          f"this version's agent interface gives {expected[0]} "
-                         f"({', '.join(OBSERVATION_FIELDS)}): it was trained with another version; retrain "
-                         "it with train.py")
+                         f"({', '.join(observation_fields(residual))}): it was trained with another version; "
+                         "retrain it with train.py")
     try:
         controller = base_controller(residual, single)
     except ValueError as exc:

@@ -524,19 +524,23 @@ def test_corrupted_model_file_names_the_file(tiny_run, tmp_path):
         load_policy(gym.make("FFSMTrack-v0"), tmp_path / "nowhere")
 
 
-def test_a_model_of_another_interface_version_is_refused_by_name(tiny_run, tmp_path):
-    """A config whose interface observes more than the model is refused.
+@pytest.mark.parametrize(("field", "value", "message"), [
+    ("gain_limit", 1.0, r"gives 34 \(e, edot, S, tau_base, a_prev, e_prev, d, d_prev, qr_ddot"),
+    ("observe_estimate", False, r"gives 25 \(e, edot, S, tau_base, a_prev, e_prev, qr_ddot, cos_q")])
+def test_a_model_of_another_interface_version_is_refused_by_name(tiny_run, tmp_path, field, value, message):
+    """A config whose interface observes other entries than the model is refused, listing its fields.
 
-    A gain action widens ``a_prev`` to 2 n: 8 n + 2 n + 2 (n - 1) = 34 entries instead of 31.
+    A gain action widens ``a_prev`` to 2 n: 8 n + 2 n + 2 (n - 1) = 34 entries instead of 31; without
+    the estimate ``d`` and ``d_prev`` go: 31 - 2 n = 25.
     """
     import shutil
 
     other = tmp_path / "other"
     shutil.copytree(tiny_run / "final", other)
     config = json.loads((other / "config.json").read_text())
-    config["residual"]["gain_limit"] = 1.0
+    config["residual"][field] = value
     (other / "config.json").write_text(json.dumps(config))
-    with pytest.raises(ValueError, match="observes 31 entries but this version's agent interface gives 34"):
+    with pytest.raises(ValueError, match="observes 31 entries but this version's agent interface " + message):
         load_policy(gym.make("FFSMTrack-v0"), other)
 
 
