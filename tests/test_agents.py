@@ -222,26 +222,40 @@ def test_the_observed_estimate_is_the_period_mean_of_the_time_delay_formula():
 
 
 def test_period_means_observe_the_mean_of_the_period_s_measurements():
-    """With ``period_means`` the ``e``, ``edot`` and ``e_prev`` fields are means over the period.
+    """With ``period_means`` the ``e``, ``edot``, ``S`` and ``e_prev`` fields are means over the period.
 
     After a period of ``K`` physics steps they are the means of ``q - qr`` and ``qdot - qr_dot`` over
     the period's measurements ``k = 1..K`` (from the plant's own observations, noisy here so that
-    a mean and a last sample differ), and ``e_prev`` one period later is the first period's mean.
+    a mean and a last sample differ) and of the base controller's sliding variable at those
+    measurements, and ``e_prev`` one period later is the first period's mean.
     """
     cfg = ResidualConfig(period=5, period_means=True)
     inner = gym.make("FFSMTrack-v0", duration=DURATION, noise_std=0.01)
     env = ResidualTrackEnv(inner, cfg)
     env.reset(seed=2)
     calls = spy_steps(inner)
+    controller, surfaces = env.core.controller, []
+    real_predict = controller.predict
+
+    def predict(obs, **kwargs):
+        out = real_predict(obs, **kwargs)
+        surfaces.append(controller.last_surface[0].copy())
+        return out
+
+    controller.predict = predict
     env.step(np.zeros(3))
     calls.clear()
+    surfaces.clear()
     obs, *_ = env.step(np.array([0.2, -0.1, 0.3]))
     m = np.array([o for _, o, _ in calls])
     e, edot = m[:, 0:3] - m[:, 6:9], m[:, 3:6] - m[:, 9:12]
     # tolerance: the fields are float32 (about 1e-7 relative)
     np.testing.assert_allclose(obs[0:3] * cfg.error_scale, e.mean(axis=0), rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(obs[3:6] * cfg.rate_scale, edot.mean(axis=0), rtol=1e-5, atol=1e-7)
+    assert len(surfaces) == cfg.period  # the controller saw measurements 1..K of the period
+    np.testing.assert_allclose(obs[6:9] * cfg.surface_scale, np.mean(surfaces, axis=0), rtol=1e-5, atol=1e-6)
     assert np.abs(e.mean(axis=0) - e[-1]).max() > 1e-3  # the last sample would fail the check above
+    assert np.abs(np.mean(surfaces, axis=0) - surfaces[-1]).max() > 1e-3
     obs, *_ = env.step(np.zeros(3))
     np.testing.assert_allclose(obs[15:18] * cfg.error_scale, e.mean(axis=0), rtol=1e-5, atol=1e-7)
 
