@@ -67,6 +67,10 @@ class _Memory:
     #: ``[e, edot, S]`` of this period's measurements, summed ``(B, 3 n)`` (``period_means``)
     signal_total: np.ndarray
     samples: np.ndarray  #: ``(B,)``: how many (``period_means``)
+    #: ``(B,)``: the episode's noise-variance samples ``mean_j r_j^2 / 2``, summed [rad^2] (``noise_gate``)
+    noise_total: np.ndarray
+    noise_count: np.ndarray  #: ``(B,)``: how many (``noise_gate``)
+    gate: np.ndarray  #: ``(B,)``: the factor on the residual over the current period (``noise_gate``)
 
     @classmethod
     def zeros(cls, b: int, n: int, actions: int) -> _Memory:
@@ -75,7 +79,7 @@ class _Memory:
 
         return cls(z(), np.zeros((b, actions)), np.zeros((b, actions)), z(), z(), z(), np.zeros(b, bool), z(),
                    z(), np.zeros(b), z(), z(), z(), z(), z(), np.zeros(b, bool), z(), z(),
-                   np.zeros((b, 3 * n)), np.zeros(b))
+                   np.zeros((b, 3 * n)), np.zeros(b), np.zeros(b), np.zeros(b), np.ones(b))
 
     def mean(self) -> np.ndarray:
         """The mean raw estimate of the current period [N m] (zero before its first sample)."""
@@ -147,10 +151,15 @@ class ResidualCore:
                        np.inf, update, mem.estimate)  # alpha = 1, no bound: the raw estimate
             mem.total[update] += mem.estimate[update]
             mem.count[update] += 1.0
+            if self.config.noise_gate > 0.0:
+                r = o.q[update] - mem.q[update] - 0.5 * self.dt * (o.qdot[update] + mem.qdot[update])
+                mem.noise_total[update] += 0.5 * (r * r).mean(axis=1)
+                mem.noise_count[update] += 1.0
         for name in ("residual", "previous_action", "total", "previous_mean", "estimate", "base_sq",
                      "base_abs"):
             getattr(mem, name)[start] = 0.0
         mem.count[start], mem.valid[start], mem.has_tau[start] = 0.0, False, False
+        mem.noise_total[start], mem.noise_count[start], mem.gate[start] = 0.0, 0.0, 1.0
         mem.previous_error[start] = (o.q - o.qr)[start]
         mem.qdot[:], mem.q[:] = o.qdot, o.q
         mem.base = self.controller.predict(obs, episode_start=start)[0]
@@ -201,6 +210,11 @@ class ResidualCore:
         mem.previous_mean[mask] = mem.mean()[mask]
         mem.total[mask], mem.count[mask] = 0.0, 0.0
         mem.signal_total[mask], mem.samples[mask] = 0.0, 0.0
+        if self.config.noise_gate > 0.0:
+            seen = mask & (mem.noise_count > 0)
+            variance = mem.noise_total[seen] / mem.noise_count[seen]
+            excess = np.maximum(variance - self.config.noise_floor ** 2, 0.0)
+            mem.gate[seen] = 1.0 / (1.0 + excess / self.config.noise_gate ** 2)
 
     def command(self) -> np.ndarray:
         """The normalized torque of this physics step: base plus held residual, float64 ``(B, n)``.
@@ -209,9 +223,10 @@ class ResidualCore:
         """
         mem = self.memory
         n = self.n
-        total = mem.base + mem.residual[:, :n] * self.residual_scale
+        gate = mem.gate[:, None]
+        total = mem.base + gate * mem.residual[:, :n] * self.residual_scale
         if self.actions > n:  # extra reaching gain on S, through the nominal mass matrix
-            c = mem.residual[:, n:]
+            c = gate * mem.residual[:, n:]
             g = np.where(c >= 0.0, self.config.gain_limit * c, c)
             coupling, inertia = self._tiles(mem.q.shape[0])
             accel = -g * self.controller.k_reach * mem.surface
@@ -279,7 +294,7 @@ class ResidualCore:
                  REWARD_TERMS[4]: -cfg.w_variation * variation / cfg.period}
         reward = sum(terms.values())
         return PeriodResult(last_obs, reward, terminated, truncated, terms, base_tau,
-                            a[:, :self.n] * self.residual_scale * self.torque_limit)
+                            mem.gate[:, None] * a[:, :self.n] * self.residual_scale * self.torque_limit)
 
     def _vary(self, info: dict[str, Any], finished: np.ndarray, variation: np.ndarray) -> None:
         """Add this step's torque change to ``variation`` and remember the torques.

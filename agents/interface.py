@@ -45,6 +45,25 @@ applied.
 With ``observe_estimate = False`` (a **choice**) the fields ``d`` and ``d_prev`` are left out
 (``2 n`` fewer entries).
 
+With ``noise_gate = sigma_g > 0`` (a **choice**, for measurement noise) the residual (torque and gain
+action alike) is multiplied, over each agent period, by
+
+.. math::
+
+    g = 1 / \big(1 + \max(\hat\sigma^2 - \sigma_0^2, 0) / \sigma_g^2\big),
+
+with ``sigma_0 = noise_floor`` and ``sigma^2`` the measurement noise variance estimated from the
+episode's measurements so far: the mean over its physics steps and coordinates of ``r^2 / 2``,
+``r = q_k - q_{k-1} - dt (qdot_k + qdot_{k-1}) / 2`` (the measured angle's step against the trapezoid
+of the measured rates). Noise of std ``sigma`` on both gives ``E[r^2] = sigma^2 (2 + dt^2 / 2)``;
+without noise ``r`` is the trapezoid's error, of order ``dt^2`` times the change of the acceleration
+over a step (measured: ``sigma`` at most 5e-6 rad over an episode, ``1e-4`` rad in one step), so
+below the floor ``g`` is exactly 1 and a noise-free plant sees the ungated residual bit for bit.
+``g`` is ``sigma_g^2 / (sigma_g^2 + sigma^2)``, the Wiener gain of a signal of scale ``sigma_g``: what a
+control engineer does with a feedforward learned on clean signals, turned down when the sensors are
+bad. The first period of an episode, before any estimate, has ``g = 1``. The agent observes its own
+action, not ``g``.
+
 ``d`` is what time-delay control uses (:mod:`baselines.tde`), from the measured rates and the
 command actually sent: at each physics step ``k``,
 ``tau_{k-1} - M(q_k) (qdot_k - qdot_{k-1}) / dt - C(q_k, qdot_k) qdot_k`` over the nominal model,
@@ -138,6 +157,11 @@ class ResidualConfig:
     period_means: bool = False
     #: **choice**: observe the time-delay estimate ``d`` and ``d_prev`` (``False``: left out)
     observe_estimate: bool = True
+    #: **choice**: [rad] the noise level ``sigma_g`` at which the residual is halved (0: no gate; see
+    #: the module docstring)
+    noise_gate: float = 0.0
+    #: **choice**: [rad] the estimated noise level ``sigma_0`` below which the gate stays exactly open
+    noise_floor: float = 0.001
 
     def __post_init__(self) -> None:
         if isinstance(self.period, bool) or not isinstance(self.period, int | np.integer) or self.period < 1:
@@ -161,6 +185,8 @@ class ResidualConfig:
         if self.episode_scales and not self.relative:
             raise ValueError("episode_scales=True needs relative=True: it divides by the shadow's errors")
         object.__setattr__(self, "gain_limit", check_nonnegative("gain_limit", self.gain_limit))
+        for name in ("noise_gate", "noise_floor"):
+            object.__setattr__(self, name, check_nonnegative(name, getattr(self, name)))
 
     def action_size(self, n: int) -> int:
         """Length of the agent action for ``n`` coordinates: ``n``, or ``2 n`` with a gain action."""

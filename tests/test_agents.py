@@ -260,6 +260,61 @@ def test_period_means_observe_the_mean_of_the_period_s_measurements():
     np.testing.assert_allclose(obs[15:18] * cfg.error_scale, e.mean(axis=0), rtol=1e-5, atol=1e-7)
 
 
+def test_the_noise_gate_leaves_a_noise_free_plant_bit_for_bit():
+    """Below ``noise_floor`` the gate is exactly 1: observations, rewards and torques are the ungated ones.
+
+    The noise-free estimate is the trapezoid's error (at most 5e-6 rad over an episode, measured), far
+    below the floor; without the floor the gate would be ``1 - 1e-7`` and the torques would differ.
+    """
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-1, 1, (30, 3))
+    plain, gated = (ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION, scenario="constant"),
+                                     ResidualConfig(noise_gate=gate)) for gate in (0.0, 0.01))
+    np.testing.assert_array_equal(plain.reset(seed=6)[0], gated.reset(seed=6)[0])
+    for a in actions:
+        (o1, r1, *_, i1), (o2, r2, *_, i2) = plain.step(a), gated.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2
+        np.testing.assert_array_equal(i1["tau"], i2["tau"])
+    assert gated.core.memory.noise_count[0] > 0 and gated.core.memory.gate[0] == 1.0
+
+
+def test_the_noise_gate_scales_the_residual_by_the_wiener_gain_of_the_noise_level():
+    """With noise std ``sigma`` on angles and rates the residual sent is ``g`` times the agent's.
+
+    ``g = 1 / (1 + (sigma^2 (1 + dt^2 / 4) - sigma_0^2) / sigma_g^2)`` (module docstring), here
+    ``sigma = 0.02``, ``sigma_g = 0.01``, ``sigma_0 = 0.001``: ``g = 0.2004``. After 1000 samples the
+    variance estimate is within about 3 % (one std), ``g`` within about 2.6 %; the tolerance is 10 %.
+    The sent command less the base controller's torque of each step is the gated residual.
+    """
+    sigma, cfg = 0.02, ResidualConfig(noise_gate=0.01)
+    inner = gym.make("FFSMTrack-v0", duration=1.2, noise_std=sigma)
+    env = ResidualTrackEnv(inner, cfg)
+    env.reset(seed=8)
+    a = np.array([0.5, -0.4, 0.3])
+    for _ in range(100):
+        env.step(a)
+    expected = 1.0 / (1.0 + (sigma ** 2 * (1 + 1e-6 / 4) - 0.001 ** 2) / 0.01 ** 2)
+    controller, bases = env.core.controller, []
+    real_predict = controller.predict
+
+    def predict(obs, **kwargs):
+        out = real_predict(obs, **kwargs)
+        bases.append(out[0][0].copy())
+        return out
+
+    controller.predict = predict
+    calls = spy_steps(inner)
+    bases.append(env.core.memory.base[0].copy())  # the period's first step's, taken by the last step
+    *_, info = env.step(a)
+    # the period's K commands less the base's torques (normalized by the 500 N m torque limit)
+    residual = np.array([c[0] for c in calls]) - np.array(bases[:cfg.period])
+    gate = residual * 500.0 / (50.0 * a)
+    np.testing.assert_allclose(gate, gate[0, 0], rtol=1e-9)  # one factor, held over the period
+    np.testing.assert_allclose(gate[0, 0], expected, rtol=0.1)
+    np.testing.assert_allclose(info["tau_residual"], gate[0, 0] * 50.0 * a, rtol=1e-9)
+
+
 def test_without_the_estimate_the_observation_is_the_default_one_less_d_and_d_prev():
     rng = np.random.default_rng(1)
     actions = rng.uniform(-1, 1, (4, 3))
@@ -273,13 +328,15 @@ def test_without_the_estimate_the_observation_is_the_default_one_less_d_and_d_pr
         np.testing.assert_array_equal(np.concatenate([o_full[:18], o_full[24:]]), o_short)
 
 
-@pytest.mark.parametrize(("noise_std", "period_means"),
-                         [(0.0, False), ((0.0, 0.01), False), ((0.0, 0.01), True)])
-def test_the_batched_training_env_equals_the_single_wrapper_for_every_sub_env(noise_std, period_means):
+@pytest.mark.parametrize(("noise_std", "period_means", "noise_gate"),
+                         [(0.0, False, 0.0), ((0.0, 0.01), False, 0.0), ((0.0, 0.01), True, 0.005)])
+def test_the_batched_training_env_equals_the_single_wrapper_for_every_sub_env(noise_std, period_means,
+                                                                              noise_gate):
     # With two noise levels sub-env i runs scenario i % 2 at level i // 2 (the documented grouping);
     # equal rewards also mean each shadow plant has its agent's noise level and draws.
     config, physics, scenarios = residual_setup(randomize=True, scenarios=("time-varying", "constant"),
-                                                noise_std=noise_std, period_means=period_means)
+                                                noise_std=noise_std, period_means=period_means,
+                                                noise_gate=noise_gate)
     vec = ResidualVecEnv(4, config, scenarios=scenarios, fixed_seeds=[5, 6, 7, 8], duration=DURATION,
                          **physics)
     obs_v = vec.reset()
@@ -463,12 +520,15 @@ def test_a_resume_drops_the_evaluations_after_its_checkpoint_from_the_file(tmp_p
 
 @pytest.mark.parametrize(("noise_std", "period_means"), [(0.0, False), (0.01, True)])
 def test_policy_on_the_plain_env_equals_the_training_interface(tiny_run, noise_std, period_means):
-    """ResidualPolicy (1 ms, for evaluation) and ResidualTrackEnv + model (training) agree to the bit."""
+    """ResidualPolicy (1 ms, for evaluation) and ResidualTrackEnv + model (training) agree to the bit.
+
+    With noise the period means and the noise gate are on as well.
+    """
     env = gym.make("FFSMTrack-v0", duration=DURATION, noise_std=noise_std)
     policy = load_policy(env, tiny_run / "final")
-    if period_means:  # the same weights behind the other observation
+    if period_means:  # the same weights behind the other observation, gated
         policy = ResidualPolicy(policy.model, policy.normalize, policy.core.controller,
-                                dataclasses.replace(policy.config, period_means=True))
+                                dataclasses.replace(policy.config, period_means=True, noise_gate=0.005))
     with torch.no_grad():  # make the residual clearly non-zero
         policy.model.policy.action_net.bias.fill_(0.4)
     obs, _ = env.reset(seed=0)
@@ -570,6 +630,8 @@ def test_a_model_of_another_interface_version_is_refused_by_name(tiny_run, tmp_p
         (lambda: ResidualConfig(episode_scales=1), "episode_scales"),
         (lambda: ResidualConfig(period_means="yes"), "period_means"),
         (lambda: ResidualConfig(observe_estimate=0), "observe_estimate"),
+        (lambda: ResidualConfig(noise_gate=-0.01), "noise_gate"),
+        (lambda: ResidualConfig(noise_floor=float("nan")), "noise_floor"),
         (lambda: ResidualConfig(episode_scales=True, relative=False), "episode_scales"),
         (lambda: ResidualConfig.from_seconds(0.0105, 0.001), "whole number"),
         (lambda: ResidualTrackEnv(gym.make("Pendulum-v1")), "FFSMTrack"),

@@ -30,7 +30,8 @@ FFSMResidual-v0: &residual
 FFSMResidualTDE-v0:
   <<: *residual
   # The merge is shallow: the whole env_kwargs block. This agent observes the period means of e, edot
-  # and S and not the time-delay estimate (docs/residual_agent.md, "Observing less noise").
+  # and S and not the time-delay estimate (docs/residual_agent.md, "Observing less noise"), and its
+  # residual is gated by the estimated measurement noise ("A noise gate"; inert on noise-free plants).
   env_kwargs:
     period: 10
     residual_limit: 50.0
@@ -38,3 +39,4 @@ FFSMResidualTDE-v0:
     scenarios: [time-varying, constant]
     period_means: true
     observe_estimate: false
+    noise_gate: 0.015
