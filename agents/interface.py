@@ -157,8 +157,8 @@ class ResidualConfig:
     period_means: bool = False
     #: **choice**: observe the time-delay estimate ``d`` and ``d_prev`` (``False``: left out)
     observe_estimate: bool = True
-    #: **choice**: [rad] the noise level ``sigma_g`` at which the residual is halved (0: no gate; see
-    #: the module docstring)
+    #: **choice**: [rad] the noise scale ``sigma_g``: the residual is halved where the estimated noise
+    #: variance exceeds ``noise_floor^2`` by ``sigma_g^2`` (0: no gate; see the module docstring)
     noise_gate: float = 0.0
     #: **choice**: [rad] the estimated noise level ``sigma_0`` below which the gate stays exactly open
     noise_floor: float = 0.001
