@@ -10,6 +10,7 @@ Examples::
     python evaluate.py --episodes 1000               # TD-LnSMC, 1000 episodes, batched
     python evaluate.py --policy all --scenario randomized --episodes 50   # the held-out case
     python evaluate.py --policy tdlnsmc --env-kwargs payload:True noise_std:0.01
+    python evaluate.py --policy residual-ppo-tde --env-kwargs noise_std:0.05 --deployment noise_gate:0
     python evaluate.py --study paper                 # regenerate reports/paper
     python evaluate.py --study fidelity              # regenerate reports/fidelity
     python evaluate.py --sweep default               # regenerate reports/robustness
@@ -31,6 +32,7 @@ from ffsm_lab.backends import BACKENDS, Backend
 from ffsm_lab.cli import (
     check_env_kwargs,
     nonnegative_int,
+    parse_deployment,
     parse_env_kwargs,
     positive_float,
     positive_int,
@@ -135,6 +137,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="do not write figures")
     p.add_argument("--model", type=Path, default=None,
                    help="model directory of the learned --policy (default: its shipped model)")
+    p.add_argument("--deployment", nargs="+", default=None, metavar="KEY:VALUE",
+                   help="deployment settings of the learned --policy over its own (noise_gate, "
+                        "noise_floor [rad]: agents.interface.DEPLOYMENT_FIELDS), e.g. --deployment "
+                        "noise_gate:0 for residual-ppo-tde without its noise gate")
     p.add_argument("--batch-size", type=positive_int, default=256,
                    help="most episodes stepped together (default: 256)")
     p.add_argument("--threads", type=positive_int, default=DEFAULT_THREADS,
@@ -194,6 +200,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     start = time.perf_counter()
     overrides = _env_overrides(parser, args)
+    try:
+        deployment = parse_deployment(args.deployment or [])
+    except ValueError as exc:
+        parser.error(str(exc))
+    if deployment and (args.sweep or args.tune or args.report or args.archive or args.study):
+        parser.error("--deployment applies to an evaluation of one learned --policy")
     if args.sweep is not None:
         return run_sweep_command(parser, args, argv)
     if args.tune is not None:
@@ -232,7 +244,8 @@ def main(argv: list[str] | None = None) -> int:
     options = EvaluateOptions(policy=args.policy, scenario=args.scenario, gains=args.gains,
                               episodes=args.episodes or 1, seed=args.seed, convention=args.convention,
                               out=out,
-                              plots=not args.no_plots, model=args.model, batch_size=args.batch_size,
+                              plots=not args.no_plots, model=args.model, deployment=tuple(deployment.items()),
+                              batch_size=args.batch_size,
                               env_overrides=tuple(overrides.items()), progress=None, num_threads=args.threads)
     try:
         report = run_evaluation(options)

@@ -9,7 +9,13 @@ from gymnasium.envs.registration import registry as gym_registry
 
 from agents.core import REWARD_TERMS, ResidualCore, base_controller
 from agents.env import RESIDUAL_IDS, ResidualTrackEnv, make_residual_env, residual_setup
-from agents.interface import OBSERVATION_FIELDS, ResidualConfig, observation_fields, observation_size
+from agents.interface import (
+    DEPLOYMENT_FIELDS,
+    OBSERVATION_FIELDS,
+    ResidualConfig,
+    observation_fields,
+    observation_size,
+)
 from agents.policy import ResidualPolicy, load_policy, shipped_model
 from agents.registry import LEARNED, LearnedPolicySpec
 
@@ -18,6 +24,7 @@ for _id, _base in RESIDUAL_IDS.items():
         register(id=_id, entry_point="agents.env:make_residual_env", kwargs={"base": _base})
 
 __all__ = [
+    "DEPLOYMENT_FIELDS",
     "RESIDUAL_IDS",
     "LEARNED",
     "OBSERVATION_FIELDS",

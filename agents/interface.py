@@ -64,6 +64,11 @@ control engineer does with a feedforward learned on clean signals, turned down w
 bad. The first period of an episode, before any estimate, has ``g = 1``. The agent observes its own
 action, not ``g``.
 
+The gate's two fields are the :data:`DEPLOYMENT_FIELDS`: they leave the observation's layout alone,
+and on the noise-free plants of training the gate is exactly open, so a trained model takes other
+values of them when it is loaded (:meth:`ResidualConfig.deployed`), leaving its ``config.json`` as
+training wrote it.
+
 ``d`` is what time-delay control uses (:mod:`baselines.tde`), from the measured rates and the
 command actually sent: at each physics step ``k``,
 ``tau_{k-1} - M(q_k) (qdot_k - qdot_{k-1}) / dt - C(q_k, qdot_k) qdot_k`` over the nominal model,
@@ -110,7 +115,8 @@ How the settings were chosen: ``docs/residual_agent.md``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
 from typing import Any, Final
 
 import numpy as np
@@ -121,6 +127,9 @@ from ffsm_gym.checks import check_nonnegative, check_positive
 #: The agent observation's fields, in order (widths: ``n`` each, the last two ``n - 1``).
 OBSERVATION_FIELDS: Final = ("e", "edot", "S", "tau_base", "a_prev", "e_prev", "d", "d_prev", "qr_ddot",
                              "cos_q", "sin_q")
+#: The :class:`ResidualConfig` fields a trained model may take other values of at deployment
+#: (:meth:`ResidualConfig.deployed`): the noise gate's, which do not act on a noise-free plant.
+DEPLOYMENT_FIELDS: Final = ("noise_gate", "noise_floor")
 
 
 @dataclass(frozen=True)
@@ -187,6 +196,20 @@ class ResidualConfig:
         object.__setattr__(self, "gain_limit", check_nonnegative("gain_limit", self.gain_limit))
         for name in ("noise_gate", "noise_floor"):
             object.__setattr__(self, name, check_nonnegative(name, getattr(self, name)))
+
+    def deployed(self, settings: Mapping[str, Any] | None) -> ResidualConfig:
+        """This config with deployment-only ``settings`` (a name of :data:`DEPLOYMENT_FIELDS` -> value).
+
+        Raises:
+            ValueError: naming the field if it is not one of :data:`DEPLOYMENT_FIELDS` (a field that
+                changes the observation or what training saw needs retraining), or its bad value.
+        """
+        settings = dict(settings or {})
+        for name in settings:
+            if name not in DEPLOYMENT_FIELDS:
+                raise ValueError(f"{name!r} is not a deployment setting of a trained residual agent; "
+                                 f"valid: {list(DEPLOYMENT_FIELDS)} (the others need retraining)")
+        return replace(self, **settings) if settings else self
 
     def action_size(self, n: int) -> int:
         """Length of the agent action for ``n`` coordinates: ``n``, or ``2 n`` with a gain action."""

@@ -11,6 +11,7 @@ import dataclasses
 import importlib
 import importlib.resources
 import pickle
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Final
 
@@ -121,7 +122,8 @@ def _algorithm(name: str, directory: Path) -> Any:
         raise ValueError(f"{directory / 'config.json'}: {exc}") from None
 
 
-def load_policy(env: Any, directory: str | Path | None = None) -> ResidualPolicy:
+def load_policy(env: Any, directory: str | Path | None = None,
+                deployment: Mapping[str, Any] | None = None) -> ResidualPolicy:
     """Load a saved agent as a :class:`ResidualPolicy` for ``env`` (single or batched FFSMTrack).
 
     Args:
@@ -129,12 +131,15 @@ def load_policy(env: Any, directory: str | Path | None = None) -> ResidualPolicy
             base controller; a vector env's ``template`` is used).
         directory: the agent directory (default: the shipped residual PPO agent,
             :func:`shipped_model`).
+        deployment: deployment-only interface settings over the training configuration's
+            (:data:`agents.interface.DEPLOYMENT_FIELDS`, e.g. ``{"noise_gate": 0.015}``). The named
+            policies of :data:`agents.registry.LEARNED` pass their own.
 
     The observation statistics are restored with ``training=False`` and ``norm_reward=False``.
 
     Raises:
         FileNotFoundError: if the directory or one of its files is missing.
-        ValueError: naming the file if it is corrupted or incompatible.
+        ValueError: naming the file if it is corrupted or incompatible, or the bad deployment setting.
         ImportError: if the learning library is not installed (the ``rl`` extra).
     """
     directory = shipped_model() if directory is None else Path(directory)
@@ -143,6 +148,10 @@ def load_policy(env: Any, directory: str | Path | None = None) -> ResidualPolicy
         residual = ResidualConfig(**config["residual"])
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{directory / 'config.json'}: bad 'residual' section: {exc}") from None
+    try:
+        residual = residual.deployed(deployment)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"deployment settings for {directory}: {exc}") from None
     algorithm = _algorithm(config.get("algo", "ppo"), directory)
     try:
         model = algorithm.load(directory / "model.zip", device="cpu")

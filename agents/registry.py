@@ -7,7 +7,8 @@ controllers'.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
@@ -21,12 +22,21 @@ class LearnedPolicySpec:
         label: the name in tables and figures.
         model: the directory name of its shipped model under ``agents/models``.
         summary: one line for ``--help`` and reports.
+        env_id: the residual env it is trained on (:data:`agents.env.RESIDUAL_IDS`); a training run
+            of that env is an instance of this policy (the residual report loads it so).
+        algo: the learning algorithm (``config.json``'s ``algo``).
+        deployment: deployment-only interface settings applied on load over the model's training
+            configuration (:meth:`agents.interface.ResidualConfig.deployed`), so a model trained
+            before a setting existed, or with another value, stays as training wrote it.
     """
 
     name: str
     label: str
     model: str
     summary: str = ""
+    env_id: str = "FFSMResidual-v0"
+    algo: str = "ppo"
+    deployment: Mapping[str, Any] = field(default_factory=dict)
 
     def default_model(self) -> Path:
         """The shipped model's directory (it may be missing from a partial checkout)."""
@@ -34,17 +44,26 @@ class LearnedPolicySpec:
 
         return Path(str(importlib.resources.files("agents") / "models" / self.model))
 
-    def load(self, env: Any, model_path: str | Path | None = None) -> Any:
-        """Load the agent (``model_path``, default the shipped model) as a predictor for ``env``."""
+    def load(self, env: Any, model_path: str | Path | None = None,
+             deployment: Mapping[str, Any] | None = None) -> Any:
+        """Load the agent (``model_path``, default the shipped model) as a predictor for ``env``.
+
+        ``deployment`` overrides this policy's own :attr:`deployment` settings, field by field.
+        """
         from agents.policy import load_policy
 
-        return load_policy(env, self.default_model() if model_path is None else model_path)
+        return load_policy(env, self.default_model() if model_path is None else model_path,
+                           {**self.deployment, **dict(deployment or {})})
 
 
 #: The learned policies by name, in table order.
 LEARNED: Final[dict[str, LearnedPolicySpec]] = {s.name: s for s in (
     LearnedPolicySpec("residual-ppo", "residual PPO", "residual_ppo",
                       "PPO residual on TD-LnSMC (table 2 gains)"),
+    # The noise gate was chosen on validation noise episodes after training (docs/residual_agent.md,
+    # "A noise gate"); it is exactly open on the noise-free training plants.
     LearnedPolicySpec("residual-ppo-tde", "residual PPO on TDE", "residual_ppo_tde",
-                      "PPO residual on TD-LnSMC + time-delay estimation (table 2 gains)"),
+                      "PPO residual on TD-LnSMC + time-delay estimation (table 2 gains), noise-gated",
+                      env_id="FFSMResidualTDE-v0",
+                      deployment={"noise_gate": 0.015, "noise_floor": 0.001}),
 )}

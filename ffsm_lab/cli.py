@@ -87,14 +87,38 @@ def parse_env_kwargs(tokens: Sequence[str]) -> dict[str, Any]:
     Raises:
         ValueError: naming the token if it has no ``:``, or the key if the env has no such keyword.
     """
-    valid = env_keywords()
+    return _key_values(tokens, "--env-kwargs", "env keyword", env_keywords())
+
+
+def parse_deployment(tokens: Sequence[str]) -> dict[str, Any]:
+    """Parse ``--deployment``'s ``KEY:VALUE`` tokens: a learned policy's deployment settings.
+
+    The keys are :data:`agents.interface.DEPLOYMENT_FIELDS`; the values are checked as
+    :class:`~agents.interface.ResidualConfig` checks them.
+
+    Raises:
+        ValueError: naming the token if it has no ``:``, the key if it is not a deployment setting,
+            or the bad value.
+    """
+    from agents.interface import DEPLOYMENT_FIELDS, ResidualConfig
+
+    settings = _key_values(tokens, "--deployment", "deployment setting", DEPLOYMENT_FIELDS)
+    try:
+        ResidualConfig().deployed(settings)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"--deployment: {exc}") from None
+    return settings
+
+
+def _key_values(tokens: Sequence[str], flag: str, what: str, valid: Sequence[str]) -> dict[str, Any]:
+    """``KEY:VALUE`` tokens as a dict, the values read as Python literals (else strings)."""
     out: dict[str, Any] = {}
     for token in tokens:
         key, sep, text = token.partition(":")
         if not sep or not key:
-            raise ValueError(f"--env-kwargs takes KEY:VALUE, got {token!r}")
+            raise ValueError(f"{flag} takes KEY:VALUE, got {token!r}")
         if key not in valid:
-            raise ValueError(f"--env-kwargs: unknown env keyword {key!r}; valid: {', '.join(valid)}")
+            raise ValueError(f"{flag}: unknown {what} {key!r}; valid: {', '.join(valid)}")
         try:
             value = ast.literal_eval(text)
         except (ValueError, SyntaxError, MemoryError, RecursionError):

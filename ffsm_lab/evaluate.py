@@ -45,7 +45,8 @@ class Evaluation:
 def evaluate_policy(policy: str, case: EvalCase, n_episodes: int = 1, seed: int | None = None, *,
                     gains_preset: str | None = None, gains: Mapping[str, float] | None = None,
                     model_path: str | Path | None = None, label: str | None = None,
-                    env_overrides: Mapping[str, Any] | None = None, **run_kwargs: Any) -> Evaluation:
+                    env_overrides: Mapping[str, Any] | None = None,
+                    deployment: Mapping[str, Any] | None = None, **run_kwargs: Any) -> Evaluation:
     """Run :func:`~ffsm_lab.rollout.run_episodes` for a policy by name on an :class:`EvalCase`.
 
     Args:
@@ -59,11 +60,13 @@ def evaluate_policy(policy: str, case: EvalCase, n_episodes: int = 1, seed: int 
         model_path: the model directory of a learned policy (default: its shipped model).
         label: the policy label of the rows (default: ``policy``).
         env_overrides: env keywords on top of the case's (e.g. ``duration``).
+        deployment: deployment settings of a learned policy over its own, e.g. ``{"noise_gate": 0.0}``
+            (:func:`ffsm_lab.registry.make_policy`).
         **run_kwargs: ``batch_size``, ``keep_trajectories``, ``progress``, ``onset``,
             ``num_threads`` of :func:`~ffsm_lab.rollout.run_episodes`.
 
     Raises:
-        ValueError: for an unknown policy, preset or gain (before any env is built).
+        ValueError: for an unknown policy, preset, gain or deployment setting (before any episode runs).
         FileNotFoundError: if a learned policy's model is missing.
     """
     entry = get_policy(policy)
@@ -72,7 +75,7 @@ def evaluate_policy(policy: str, case: EvalCase, n_episodes: int = 1, seed: int 
     preset = case.gains if gains_preset is None else gains_preset
     label = policy if label is None else label
     seed = case.default_seed if seed is None else seed
-    result = run_episodes(lambda venv: make_policy(policy, venv, preset, gains, model_path),
+    result = run_episodes(lambda venv: make_policy(policy, venv, preset, gains, model_path, deployment),
                           case.env_kwargs(**dict(env_overrides or {})), n_episodes, seed,
                           label=f"{label} / {case.name}", **run_kwargs)
     return Evaluation(label, case.name, result)
@@ -151,6 +154,8 @@ class EvaluateOptions:
     out: Path | None = None  #: output directory (``None``: write nothing)
     plots: bool = True  #: write figures into ``out``
     model: Path | None = None  #: a learned policy's model (default: its shipped model)
+    #: a learned policy's deployment settings over its own, e.g. ``(("noise_gate", 0.0),)``
+    deployment: tuple[tuple[str, Any], ...] = ()
     batch_size: int = 256  #: most episodes stepped together
     num_threads: int | None = DEFAULT_THREADS  #: numba threads of the batched env
     env_overrides: tuple[tuple[str, Any], ...] = ()  #: extra env keywords, e.g. ``(("duration", 2.0),)``
@@ -178,9 +183,12 @@ def run_evaluation(options: EvaluateOptions) -> EvaluateReport:
     one_learned = options.policy != "all" and get_policy(options.policy).kind == "learned"
     if options.model is not None and not one_learned:
         raise ValueError(f"--model applies to one learned --policy, not to {options.policy!r}")
+    if options.deployment and not one_learned:
+        raise ValueError(f"--deployment applies to one learned --policy, not to {options.policy!r}")
     policy_names, skipped = select_policies(options.policy)
     evaluations = [evaluate_policy(p, case, options.episodes, options.seed, gains_preset=options.gains,
                                    model_path=options.model, env_overrides=dict(options.env_overrides),
+                                   deployment=dict(options.deployment),
                                    batch_size=options.batch_size, progress=options.progress,
                                    num_threads=options.num_threads)
                    for p in policy_names]

@@ -21,6 +21,9 @@ from ffsm_gym.randomization import HELD_OUT_SEED, Randomization
 CONTROLLER, LEARNED_KIND = "controller", "learned"
 #: Gain overrides of a controller, by gain name.
 GainOverrides = Mapping[str, float] | None
+#: Deployment settings of a learned policy's residual interface, by field name
+#: (:data:`agents.interface.DEPLOYMENT_FIELDS`).
+DeploymentSettings = Mapping[str, Any] | None
 
 
 @dataclass(frozen=True)
@@ -35,7 +38,7 @@ class PolicyEntry:
             table 4 gains); ``False`` for fixed presets and learned agents.
         summary: one line for ``--help`` and reports.
         paper: one of the paper's four methods.
-        build: ``build(env, preset, gains, model_path)`` returns the predictor for ``env``.
+        build: ``build(env, preset, gains, model_path, deployment)`` returns the predictor for ``env``.
         model: the default model directory of a learned policy (``None`` for controllers).
     """
 
@@ -45,7 +48,7 @@ class PolicyEntry:
     follows_case_gains: bool
     summary: str
     paper: bool
-    build: Callable[[Any, str | None, Mapping[str, float] | None, Path | None], Predictor]
+    build: Callable[[Any, str | None, GainOverrides, Path | None, DeploymentSettings], Predictor]
     model: Path | None = None
 
     def available(self, model_path: str | Path | None = None) -> str | None:
@@ -59,7 +62,11 @@ class PolicyEntry:
 
 
 def _controller_entry(spec: Any) -> PolicyEntry:
-    def build(env: Any, preset: str | None, gains: GainOverrides, model_path: Path | None) -> Any:
+    def build(env: Any, preset: str | None, gains: GainOverrides, model_path: Path | None,
+              deployment: DeploymentSettings) -> Any:
+        if deployment:
+            raise ValueError(f"deployment settings apply to learned policies, not to the controller "
+                             f"{spec.name!r}")
         return spec.build(env, preset if spec.preset is None else None, **dict(gains or {}))
 
     return PolicyEntry(spec.name, spec.label, CONTROLLER, spec.preset is None, spec.summary, spec.paper,
@@ -67,10 +74,11 @@ def _controller_entry(spec: Any) -> PolicyEntry:
 
 
 def _learned_entry(spec: Any) -> PolicyEntry:
-    def build(env: Any, preset: str | None, gains: GainOverrides, model_path: Path | None) -> Any:
+    def build(env: Any, preset: str | None, gains: GainOverrides, model_path: Path | None,
+              deployment: DeploymentSettings) -> Any:
         if gains:
             raise ValueError(f"gain overrides do not apply to the learned policy {spec.name!r}")
-        return spec.load(env, model_path)
+        return spec.load(env, model_path, deployment)
 
     return PolicyEntry(spec.name, spec.label, LEARNED_KIND, False, spec.summary, False, build,
                        spec.default_model())
@@ -107,7 +115,7 @@ def label(name: str) -> str:
 
 
 def make_policy(name: str, env: Any, preset: str | None = None, gains: Mapping[str, float] | None = None,
-                model_path: str | Path | None = None) -> Predictor:
+                model_path: str | Path | None = None, deployment: DeploymentSettings = None) -> Predictor:
     """Build the policy ``name`` for ``env`` (a single env, or a vector env: its template is used).
 
     Args:
@@ -116,14 +124,16 @@ def make_policy(name: str, env: Any, preset: str | None = None, gains: Mapping[s
         preset: the case's gain preset (applies to policies that follow the case's gains).
         gains: gain overrides (controllers only).
         model_path: the model directory of a learned policy (default: its shipped model).
+        deployment: deployment settings of a learned policy over its own
+            (:meth:`agents.registry.LearnedPolicySpec.load`), e.g. ``{"noise_gate": 0.0}``.
 
     Raises:
-        ValueError: for an unknown policy, preset or gain.
+        ValueError: for an unknown policy, preset, gain or deployment setting.
         FileNotFoundError: if a learned policy's model is missing.
     """
     entry = get_policy(name)
     single = getattr(env, "template", env)
-    return entry.build(single, preset, gains, None if model_path is None else Path(model_path))
+    return entry.build(single, preset, gains, None if model_path is None else Path(model_path), deployment)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -41,9 +41,6 @@ from ffsm_lab.tables import markdown_table
 
 #: The label of the reference of every score (TD-LnSMC, table 2 gains).
 REFERENCE: Final = "tdlnsmc"
-#: Agents by (env id, algorithm).
-AGENT_NAMES: Final = {("FFSMResidual-v0", "ppo"): "residual-ppo",
-                      ("FFSMResidualTDE-v0", "ppo"): "residual-ppo-tde"}
 #: Cases outside the training distribution (payload, disturbances beyond its ranges).
 OOD_CASES: Final = {c.name: c for c in (
     EvalCase("payload", "time-varying, table 2 gains, the Table 1 target grasped (unknown to every policy)",
@@ -105,7 +102,7 @@ def find_runs(paths: Sequence[str | Path]) -> list[Run]:
     for d in dirs:
         config = json.loads((d / "final" / "config.json").read_text())
         key = (config.get("env_id", "FFSMResidual-v0"), config.get("algo", "ppo"))
-        agent = AGENT_NAMES.get(key, f"residual-{key[1]}" + ("-tde" if "TDE" in key[0] else ""))
+        agent = _agent_names().get(key, f"residual-{key[1]}" + ("-tde" if "TDE" in key[0] else ""))
         runs.append(Run(agent, int(config["seed"]), d, config))
     if not runs:
         raise ValueError(f"no training run (a directory with final/config.json) in {[str(p) for p in paths]}")
@@ -168,14 +165,29 @@ def _report_files(run: Run) -> list[str]:
     return sorted({*RUN_FILES, *model})
 
 
-def _agent_policy(run: Run) -> str:
-    """The learned policy that loads a run's model.
+def _agent_names() -> dict[tuple[str, str], str]:
+    """The learned policies of :data:`agents.registry.LEARNED` by (env id, algorithm)."""
+    from agents.registry import LEARNED
 
-    Any of them does: the model's ``config.json`` names its base controller.
+    return {(spec.env_id, spec.algo): name for name, spec in LEARNED.items()}
+
+
+def _agent_policy(run: Run) -> str:
+    """The learned policy that loads a run's model: the first of its env id, whatever the algorithm.
+
+    The model's ``config.json`` names its base controller; the policy adds its deployment settings
+    (:attr:`agents.registry.LearnedPolicySpec.deployment`), e.g. ``residual-ppo-tde``'s noise gate.
+
+    Raises:
+        ValueError: if no learned policy is trained on the run's env id.
     """
     from agents.registry import LEARNED
 
-    return run.agent if run.agent in LEARNED else "residual-ppo"
+    env_id = run.config.get("env_id", "FFSMResidual-v0")
+    for name, spec in LEARNED.items():
+        if spec.env_id == env_id:
+            return name
+    raise ValueError(f"{run.path}: no learned policy is trained on {env_id!r}")
 
 
 class _Unit(NamedTuple):
@@ -414,6 +426,22 @@ def budget_line(runs: Sequence[Run]) -> str:
             "`--workers` seeds at once).")
 
 
+def deployment_text(runs: Sequence[Run]) -> str:
+    """A sentence naming the deployment settings each agent's models are evaluated with ("" if none)."""
+    from agents.registry import LEARNED
+
+    settings = {}
+    for run in runs:
+        deployment = LEARNED[_agent_policy(run)].deployment
+        if deployment:
+            settings[run.agent] = ", ".join(f"`{k}` {v}" for k, v in deployment.items())
+    if not settings:
+        return ""
+    return (" Deployment settings, applied when a model is loaded over its training configuration "
+            "(`agents/registry.py`): " + "; ".join(f"{agent}: {text}" for agent, text in settings.items())
+            + ".")
+
+
 def training_table(runs: Sequence[Run]) -> str:
     """Agent steps, wall time and throughput per seed, from each run's ``train_time.json``."""
     body = []
@@ -532,7 +560,7 @@ def _readme(results: Mapping[str, Mapping[str, Evaluation]], runs: Sequence[Run]
              "of one episode divided by TD-LnSMC's on the same episode (true integrals of the true error; "
              "lower is better). Agents: each seed's model selected on 4 validation episodes (seeds from "
              "700000); every evaluation seed is disjoint from training (from 0), tuning (from 500000) and "
-             "validation.", "", "## The verdict", "",
+             "validation." + deployment_text(runs), "", "## The verdict", "",
              verdict_table(verdict, agents, counts["randomized"]), ""]
     lines += [f"![{Path(f).stem}]({f})" for f in figures if f.endswith("verdict.png")] + [""]
     lines += ["## Goals, seed by seed (generated)", ""]

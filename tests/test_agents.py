@@ -580,6 +580,44 @@ def test_the_shipped_models_load_through_the_package():
     assert load_policy(env).config == load_policy(env, shipped_model("residual_ppo")).config
 
 
+def test_the_tde_agent_is_gated_on_load_while_its_model_stays_as_training_wrote_it():
+    """The noise gate is ``residual-ppo-tde``'s deployment setting, not an edit of its model.
+
+    The shipped model's ``config.json`` is what training wrote (its env keywords are the committed
+    hyperparameter section's, plus the base, and it trained noise-free), so the bare loader gives the
+    ungated training interface; the named policy adds the gate, and a caller's setting wins over it.
+    """
+    from agents.registry import LEARNED
+
+    directory = shipped_model("residual_ppo_tde")
+    config = json.loads((directory / "config.json").read_text())
+    section = load_hyperparams(Path(__file__).parents[1] / "agents" / "hyperparams" / "ppo.yml",
+                               "FFSMResidualTDE-v0")
+    assert {k: v for k, v in config["env_kwargs"].items() if k != "base"} == section["env_kwargs"]
+    assert config["noise_std"] == 0.0 and "noise_gate" not in config["residual"]
+    env = gym.make("FFSMTrack-v0", duration=DURATION)
+    assert load_policy(env, directory).config.noise_gate == 0.0
+    spec = LEARNED["residual-ppo-tde"]
+    gated = spec.load(env).config
+    assert (gated.noise_gate, gated.noise_floor) == (0.015, 0.001)
+    assert gated == dataclasses.replace(load_policy(env, directory).config, noise_gate=0.015)
+    assert spec.load(env, deployment={"noise_gate": 0.0}).config.noise_gate == 0.0
+    assert LEARNED["residual-ppo"].load(env).config.noise_gate == 0.0
+
+
+@pytest.mark.parametrize(("settings", "message"), [
+    ({"period_means": True},
+     r"'period_means' is not a deployment setting .*valid: \['noise_gate', 'noise_floor'\]"),
+    ({"noise_gate": -0.01}, "noise_gate"),
+    ({"noise_floor": "high"}, "noise_floor")])
+def test_a_bad_deployment_setting_is_refused_by_name(tiny_run, settings, message):
+    """Only the gate's fields may change on load (the rest change what the model saw), each checked."""
+    with pytest.raises(ValueError, match=message):
+        ResidualConfig().deployed(settings)
+    with pytest.raises(ValueError, match="deployment settings for .*final: " + message):
+        load_policy(gym.make("FFSMTrack-v0", duration=DURATION), tiny_run / "final", settings)
+
+
 def test_corrupted_model_file_names_the_file(tiny_run, tmp_path):
     import shutil
 

@@ -250,3 +250,25 @@ def test_cli_parser_choices_and_defaults(evaluate_cli, capsys):
         parser.parse_args(["--scenario", "windy"])
     assert exc.value.code == 2 and "low-gain" in capsys.readouterr().err
     assert "--study paper" in parser.format_help()
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--policy", "residual-ppo-tde", "--deployment", "period:5"],
+     "--deployment: unknown deployment setting 'period'; valid: noise_gate, noise_floor"),
+    (["--policy", "residual-ppo-tde", "--deployment", "noise_gate:-1"], "--deployment: noise_gate"),
+    (["--policy", "residual-ppo-tde", "--deployment", "noise_gate"], "--deployment takes KEY:VALUE"),
+    (["--policy", "tdlnsmc", "--deployment", "noise_gate:0"],
+     "--deployment applies to one learned --policy, not to 'tdlnsmc'"),
+    (["--sweep", "quick", "--deployment", "noise_gate:0"], "--deployment applies to an evaluation"),
+])
+def test_a_bad_deployment_setting_is_a_usage_error_naming_it(evaluate_cli, capsys, argv, message):
+    """``--deployment`` takes only a learned policy's gate settings, checked before anything runs."""
+    with pytest.raises(SystemExit) as exc:
+        evaluate_cli.main([*argv, "--out", "unused"])
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_a_controller_refuses_deployment_settings():
+    with pytest.raises(ValueError, match="deployment settings apply to learned policies, not to the "
+                                         "controller 'tdlnsmc'"):
+        registry.make_policy("tdlnsmc", FFSMTrackEnv(duration=0.1), deployment={"noise_gate": 0.0})

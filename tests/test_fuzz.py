@@ -1049,7 +1049,8 @@ EVALUATE_OPTIONS = ["--policy", "--scenario", "--gains", "--episodes", "--seed",
                     "--out", "--model", "--batch-size", "--threads", "--study", "--sweep", "--tune",
                     "--report", "--axes", "--trials", "--storage"]
 #: Every option string of evaluate.py (for argparse's prefix matching), flags included.
-EVALUATE_ALL = [*EVALUATE_OPTIONS, "--no-plots", "--env-kwargs", "--write-preset", "--help", "-h"]
+EVALUATE_ALL = [*EVALUATE_OPTIONS, "--no-plots", "--env-kwargs", "--deployment", "--write-preset", "--help",
+                "-h"]
 MODES = ("--study", "--sweep", "--tune", "--report")
 #: Values of each option's type, inside its range and at and beyond its bounds.
 COUNT_TEXT = st.one_of(st.integers(-3, 3), st.integers(1, 10**6)).map(str)

@@ -156,6 +156,25 @@ def test_runs_are_found_in_parents_and_grouped_by_agent(tmp_path):
                                                  ("residual-ppo-tde", 0), ("residual-sac", 0)]
 
 
+def test_a_run_is_loaded_by_the_learned_policy_of_its_env_and_the_readme_names_its_settings(tmp_path):
+    """A TDE run takes ``residual-ppo-tde``'s noise gate on load, whatever its algorithm; others none."""
+    write_run(tmp_path / "ppo_s0", 0)
+    write_run(tmp_path / "sac_s0", 0, algo="sac")
+    write_run(tmp_path / "tde_s0", 0, env_id="FFSMResidualTDE-v0")
+    write_run(tmp_path / "tde_sac_s0", 0, env_id="FFSMResidualTDE-v0", algo="sac")
+    runs = rr.find_runs([tmp_path])
+    assert {r.agent: rr._agent_policy(r) for r in runs} == {
+        "residual-ppo": "residual-ppo", "residual-sac": "residual-ppo",
+        "residual-ppo-tde": "residual-ppo-tde", "residual-sac-tde": "residual-ppo-tde"}
+    text = rr.deployment_text(runs)
+    assert ("residual-ppo-tde: `noise_gate` 0.015, `noise_floor` 0.001; residual-sac-tde: `noise_gate` 0.015"
+            in text) and "residual-ppo:" not in text
+    assert rr.deployment_text([r for r in runs if "TDE" not in r.config["env_id"]]) == ""
+    write_run(tmp_path / "other_s0", 0, env_id="FFSMOther-v0")
+    with pytest.raises(ValueError, match="no learned policy is trained on 'FFSMOther-v0'"):
+        rr._agent_policy(rr.find_runs([tmp_path / "other_s0"])[0])
+
+
 def test_no_runs_or_a_repeated_seed_is_an_error(tmp_path):
     with pytest.raises(ValueError, match="no training run"):
         rr.find_runs([tmp_path])

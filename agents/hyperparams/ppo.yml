@@ -30,8 +30,9 @@ FFSMResidual-v0: &residual
 FFSMResidualTDE-v0:
   <<: *residual
   # The merge is shallow: the whole env_kwargs block. This agent observes the period means of e, edot
-  # and S and not the time-delay estimate (docs/residual_agent.md, "Observing less noise"), and its
-  # residual is gated by the estimated measurement noise ("A noise gate"; inert on noise-free plants).
+  # and S and not the time-delay estimate (docs/residual_agent.md, "Observing less noise"). Its noise
+  # gate ("A noise gate"; exactly open on these noise-free plants) is a deployment setting of the
+  # residual-ppo-tde policy (agents/registry.py), applied when a model is loaded, not set here.
   env_kwargs:
     period: 10
     residual_limit: 50.0
@@ -39,4 +40,3 @@ FFSMResidualTDE-v0:
     scenarios: [time-varying, constant]
     period_means: true
     observe_estimate: false
-    noise_gate: 0.015
