@@ -86,10 +86,11 @@ the classical peers (ffsm_lab.peers_report; a few minutes):
 TD-LnSMC, a raised gain, the tuned gains and time-delay estimation on the nominal, constant, held-out
 randomized and noisy cases, and the estimate's filter and bound under noise.
 
-the residual agents (ffsm_lab.residual_report; the stats extra; about ten minutes for 10 runs on one core):
+the residual agents (ffsm_lab.residual_report; the stats extra; about 20 minutes for 11 runs, --workers 2):
   python evaluate.py --report residual --runs runs/train [runs/train_tde ...] [--out reports/residual]
 evaluates each training run's validation-selected model beside the peers on the nominal, constant,
-held-out randomized (--episodes, default 50), noisy and out-of-distribution cases; writes the
+held-out randomized (--episodes, default 50), noisy and out-of-distribution cases (payload, 40 N m,
+25 rad/s: at the paper's disturbance phases, and over 20 drawn phases); writes the
 verdict (IQM over seeds with stratified bootstrap intervals, probabilities of improvement), the
 goals seed by seed, learning curves and metrics.csv. Its evaluations run on --backend (one unit
 per policy and case).

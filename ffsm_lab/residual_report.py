@@ -31,17 +31,32 @@ import numpy as np
 
 from ffsm_gym.files import atomic_directory, atomic_file
 from ffsm_gym.params import Disturbance
+from ffsm_gym.randomization import HELD_OUT_SEED
 from ffsm_lab.backends import Backend, run_units
 from ffsm_lab.evaluate import Evaluation, evaluate_policy
 from ffsm_lab.peers_report import Peer, peers
 from ffsm_lab.records import episode_ratios, mean_ratio, write_metrics_csv
 from ffsm_lab.registry import CASES, EvalCase
 from ffsm_lab.stats import Interval, improvement_probability, mean_ci, seed_aggregate
+from ffsm_lab.sweep.spec import BaseCase
 from ffsm_lab.tables import markdown_table
 
 #: The label of the reference of every score (TD-LnSMC, table 2 gains).
 REFERENCE: Final = "tdlnsmc"
-#: Cases outside the training distribution (payload, disturbances beyond its ranges).
+
+
+def _with_phases(name: str, label: str, base: BaseCase) -> EvalCase:
+    """A sweep's base case as an evaluation case, its disturbance phases drawn per episode.
+
+    ``base`` is the paper's time-varying case with one condition changed; each coordinate's phase is
+    drawn uniformly in ``[0, 2 pi)`` from the episode's seed, held out (from :data:`HELD_OUT_SEED`).
+    """
+    return EvalCase(name, label + "; disturbance phases drawn per episode (held-out seeds from 900000)",
+                    env_items=tuple(base.env_kwargs().items()), default_seed=HELD_OUT_SEED)
+
+
+#: Cases outside the training distribution (payload, disturbances beyond its ranges): each once at the
+#: paper's disturbance phases (one episode, as the paper's case), and over drawn phases.
 OOD_CASES: Final = {c.name: c for c in (
     EvalCase("payload", "time-varying, table 2 gains, the Table 1 target grasped (unknown to every policy)",
              env_items=(("payload", True),)),
@@ -49,10 +64,17 @@ OOD_CASES: Final = {c.name: c for c in (
              "0-25 N m)", env_items=(("disturbance", Disturbance(amplitude=40.0)),)),
     EvalCase("disturbance-25rad/s", "time-varying, table 2 gains, disturbance 15 N m at 25 rad/s (training: "
              "2-15 rad/s)", env_items=(("disturbance", Disturbance(frequency=25.0)),)),
+    _with_phases("payload-phases", "time-varying, table 2 gains, the Table 1 target grasped",
+                 BaseCase(payload=True)),
+    _with_phases("disturbance-40Nm-phases", "time-varying, table 2 gains, disturbance 40 N m at 10 rad/s",
+                 BaseCase(amplitude=40.0)),
+    _with_phases("disturbance-25rad/s-phases", "time-varying, table 2 gains, disturbance 15 N m at 25 rad/s",
+                 BaseCase(frequency=25.0)),
 )}
 #: The cases and their episode counts.
 EPISODES: Final = {"time-varying": 1, "constant": 1, "randomized": 50, "noise-0.01": 10, "noise-0.05": 10,
-                   "payload": 1, "disturbance-40Nm": 1, "disturbance-25rad/s": 1}
+                   "payload": 1, "disturbance-40Nm": 1, "disturbance-25rad/s": 1, "payload-phases": 20,
+                   "disturbance-40Nm-phases": 20, "disturbance-25rad/s-phases": 20}
 #: The three cases of the goals against TD-LnSMC.
 GOAL_CASES: Final = ("time-varying", "constant", "randomized")
 HEADLINE: Final = ("IAE", "IATE")

@@ -293,3 +293,35 @@ def test_seeds_that_share_no_validated_range_are_an_error_naming_them(tmp_path):
     late = _validated_run(tmp_path, "late_", [100_000, 200_000])
     with pytest.raises(ValueError, match="early.*late_|late_.*early"):
         rr.curve_data([early, late])
+
+
+@pytest.mark.parametrize("name", ["payload", "disturbance-40Nm", "disturbance-25rad/s"])
+def test_each_out_of_distribution_case_is_also_evaluated_over_drawn_phases(name):
+    """``<name>-phases`` is ``<name>`` with each disturbance phase drawn per episode.
+
+    The plant, payload and the disturbance's amplitude, frequency and onset are the same; the phases
+    come from the held-out seeds, in ``[0, 2 pi)``.
+    """
+    import gymnasium as gym
+
+    import ffsm_gym  # noqa: F401
+
+    def conditions(case_name, seed):
+        env = gym.make("FFSMTrack-v0", **rr.case(case_name).env_kwargs()).unwrapped
+        env.reset(seed=seed)
+        plant, disturbance = env.episode_conditions
+        return env.payload, plant, disturbance
+
+    drawn = rr.OOD_CASES[f"{name}-phases"]
+    assert drawn.default_seed == 900000 and rr.EPISODES[drawn.name] == 20
+    payload, plant, paper = conditions(name, 0)
+    phases = []
+    for seed in (900000, 900001):
+        payload_d, plant_d, disturbance = conditions(drawn.name, seed)
+        assert payload_d == payload and plant_d == plant and disturbance.onset == paper.onset
+        for field in ("amplitude", "frequency"):
+            np.testing.assert_array_equal(np.broadcast_to(getattr(disturbance, field), (3,)),
+                                          np.broadcast_to(getattr(paper, field), (3,)))
+        assert all(0.0 <= p < 2 * np.pi for p in disturbance.phase)
+        phases.append(disturbance.phase)
+    assert phases[0] != phases[1] != paper.phase
