@@ -283,3 +283,27 @@ def test_cli_runs_a_sweep_and_rejects_bad_axes(tmp_path, monkeypatch, capsys, ev
     with pytest.raises(SystemExit) as exc:
         evaluate_cli.main(["--sweep", "quick", "--axes", "payload,sideways"])
     assert exc.value.code == 2 and "sideways" in capsys.readouterr().err
+
+
+def test_a_learned_policys_deployment_settings_enter_its_point_digest(monkeypatch):
+    """A point of a gated agent is not reused after its gate changes (the gate is not in its files).
+
+    A policy without settings keeps its model's digest alone, so its finished points stay valid.
+    """
+    from agents.registry import LEARNED
+
+    gated = LEARNED["residual-ppo-tde"]
+    path = gated.default_model()
+    before = run.policy_digest(gated.name, path)
+    assert run.policy_digest("residual-ppo", LEARNED["residual-ppo"].default_model()) == run.model_digest(
+        LEARNED["residual-ppo"].default_model())
+    assert run.policy_digest("tdlnsmc", None) == ""
+    monkeypatch.setitem(LEARNED, gated.name, dataclasses.replace(gated, deployment={"noise_gate": 0.02}))
+    assert run.policy_digest(gated.name, path) != before
+    monkeypatch.setitem(LEARNED, gated.name, dataclasses.replace(gated, deployment={}))
+    assert run.policy_digest(gated.name, path) == run.model_digest(path)
+    notes = run._agent_notes(gated.name, path, 10)
+    assert not any("deployed" in n for n in notes)
+    monkeypatch.setitem(LEARNED, gated.name, gated)
+    assert "residual-ppo-tde is deployed with noise_gate 0.015, noise_floor 0.001" in " ".join(
+        run._agent_notes(gated.name, path, 10))

@@ -5,10 +5,11 @@ What a sweep is: :mod:`ffsm_lab.sweep.spec`. **Outputs** of :func:`run_sweep` in
 - ``points/<axis>=<value>__<policy>__<digest>.csv``: one metrics file per finished point
   (:func:`ffsm_lab.records.write_metrics_csv`, atomic), so an interrupted run keeps every finished
   point and no half-written file. ``digest`` hashes what the point's result depends on (policy, its
-  case, seeds, env overrides, a learned policy's model bytes); a rerun skips every point whose file
-  exists and holds all its seeds, and a point whose conditions equal a finished one's (the base
-  value, which every axis contains) is copied, not recomputed. After a code change, delete
-  ``points/`` to recompute. ``points/seconds.json`` holds each evaluation's wall time.
+  case, seeds, env overrides, a learned policy's model bytes and deployment settings); a rerun skips
+  every point whose file exists and holds all its seeds, and a point whose conditions equal a
+  finished one's (the base value, which every axis contains) is copied, not recomputed. After a
+  code change, delete ``points/`` to recompute. ``points/seconds.json`` holds each evaluation's
+  wall time.
 - ``metrics.csv``: the tidy rows of every point (:data:`~ffsm_lab.records.CSV_COLUMNS`, ``case`` =
   ``"<axis>=<value>"``), one per point, seed, joint and metric of
   :data:`~ffsm_lab.sweep.spec.KEPT_METRICS`, in the true-integral convention over the full episode,
@@ -102,6 +103,24 @@ def point_digest(point: Point, sweep: Sweep, env_overrides: Mapping[str, Any], m
            (KEPT_CONVENTIONS, KEPT_WINDOWS, KEPT_METRICS),
            sorted((k, repr(v)) for k, v in env_overrides.items()), model_digest)
     return hashlib.sha256(repr(key).encode()).hexdigest()[:12]
+
+
+def policy_digest(policy: str, path: Path | None) -> str:
+    """What a policy's results depend on besides the point, as a string for :func:`point_digest`.
+
+    That is its model's files (:func:`model_digest`) and a learned policy's deployment settings
+    (:attr:`agents.registry.LearnedPolicySpec.deployment`, applied on load, so not in the files). A
+    policy without settings gives its model's digest alone.
+    """
+    deployment = _deployment(policy)
+    return model_digest(path) + (repr(sorted(deployment.items())) if deployment else "")
+
+
+def _deployment(policy: str) -> dict[str, Any]:
+    """A learned policy's deployment settings (``{}`` for a controller)."""
+    from agents.registry import LEARNED
+
+    return dict(LEARNED[policy].deployment) if policy in LEARNED else {}
 
 
 def model_digest(path: Path | None) -> str:
@@ -210,7 +229,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, policies: Sequence[str] | None =
     out = Path(out)
     points_dir = out / "points"
     points_dir.mkdir(parents=True, exist_ok=True)
-    digests = {p: model_digest(paths[p]) for p in policies}
+    digests = {p: policy_digest(p, paths[p]) for p in policies}
     seeds = [sweep.seed + j for j in range(sweep.seeds)]
     for note in notes:
         _log(log, f"note: {note}")
@@ -308,6 +327,9 @@ def _agent_notes(name: str, path: Path, period: int) -> tuple[str, ...]:
              + (f", on episodes drawn with {drawn}" if drawn else "")]
     if trained != period:
         notes.append(f"the base case runs {name} at period {period}, not its training period {trained}")
+    if deployment := _deployment(name):
+        notes.append(f"{name} is deployed with " + ", ".join(f"{k} {v:g}" for k, v in deployment.items())
+                     + " (its policy's deployment settings, applied on load)")
     return tuple(notes)
 
 
