@@ -9,7 +9,7 @@ and the reports all read :func:`policies`, so a controller added to ``baselines`
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
@@ -40,6 +40,8 @@ class PolicyEntry:
         paper: one of the paper's four methods.
         build: ``build(env, preset, gains, model_path, deployment)`` returns the predictor for ``env``.
         model: the default model directory of a learned policy (``None`` for controllers).
+        deployment: a learned policy's own deployment settings, applied when it is built
+            (:attr:`agents.registry.LearnedPolicySpec.deployment`; empty for controllers).
     """
 
     name: str
@@ -50,6 +52,7 @@ class PolicyEntry:
     paper: bool
     build: Callable[[Any, str | None, GainOverrides, Path | None, DeploymentSettings], Predictor]
     model: Path | None = None
+    deployment: Mapping[str, Any] = field(default_factory=dict)
 
     def available(self, model_path: str | Path | None = None) -> str | None:
         """``None`` if the policy can be built, else why not (a learned policy's missing model)."""
@@ -81,7 +84,7 @@ def _learned_entry(spec: Any) -> PolicyEntry:
         return spec.load(env, model_path, deployment)
 
     return PolicyEntry(spec.name, spec.label, LEARNED_KIND, False, spec.summary, False, build,
-                       spec.default_model())
+                       spec.default_model(), dict(spec.deployment))
 
 
 def policies() -> dict[str, PolicyEntry]:

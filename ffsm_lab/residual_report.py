@@ -36,7 +36,7 @@ from ffsm_lab.backends import Backend, run_units
 from ffsm_lab.evaluate import Evaluation, evaluate_policy
 from ffsm_lab.peers_report import Peer, peers
 from ffsm_lab.records import episode_ratios, mean_ratio, write_metrics_csv
-from ffsm_lab.registry import CASES, EvalCase
+from ffsm_lab.registry import CASES, EvalCase, get_policy
 from ffsm_lab.stats import Interval, improvement_probability, mean_ci, seed_aggregate
 from ffsm_lab.sweep.spec import BaseCase
 from ffsm_lab.tables import markdown_table
@@ -450,11 +450,9 @@ def budget_line(runs: Sequence[Run]) -> str:
 
 def deployment_text(runs: Sequence[Run]) -> str:
     """A sentence naming the deployment settings each agent's models are evaluated with ("" if none)."""
-    from agents.registry import LEARNED
-
     settings = {}
     for run in runs:
-        deployment = LEARNED[_agent_policy(run)].deployment
+        deployment = get_policy(_agent_policy(run)).deployment
         if deployment:
             settings[run.agent] = ", ".join(f"`{k}` {v}" for k, v in deployment.items())
     if not settings:

@@ -109,18 +109,11 @@ def policy_digest(policy: str, path: Path | None) -> str:
     """What a policy's results depend on besides the point, as a string for :func:`point_digest`.
 
     That is its model's files (:func:`model_digest`) and a learned policy's deployment settings
-    (:attr:`agents.registry.LearnedPolicySpec.deployment`, applied on load, so not in the files). A
+    (:attr:`ffsm_lab.registry.PolicyEntry.deployment`, applied on load, so not in the files). A
     policy without settings gives its model's digest alone.
     """
-    deployment = _deployment(policy)
+    deployment = get_policy(policy).deployment
     return model_digest(path) + (repr(sorted(deployment.items())) if deployment else "")
-
-
-def _deployment(policy: str) -> dict[str, Any]:
-    """A learned policy's deployment settings (``{}`` for a controller)."""
-    from agents.registry import LEARNED
-
-    return dict(LEARNED[policy].deployment) if policy in LEARNED else {}
 
 
 def model_digest(path: Path | None) -> str:
@@ -327,7 +320,7 @@ def _agent_notes(name: str, path: Path, period: int) -> tuple[str, ...]:
              + (f", on episodes drawn with {drawn}" if drawn else "")]
     if trained != period:
         notes.append(f"the base case runs {name} at period {period}, not its training period {trained}")
-    if deployment := _deployment(name):
+    if deployment := get_policy(name).deployment:
         notes.append(f"{name} is deployed with " + ", ".join(f"{k} {v:g}" for k, v in deployment.items())
                      + " (its policy's deployment settings, applied on load)")
     return tuple(notes)
