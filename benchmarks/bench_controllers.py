@@ -20,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 import ffsm_gym  # noqa: F401 - registers FFSMTrack-v0
-from baselines.controllers import CONTROLLERS, make_controller
+from baselines import CONTROLLERS, make_controller
 
 
 @dataclass(frozen=True)

@@ -3,10 +3,12 @@
 Same PPO settings for both (``hyperparams/ppo.yml``'s n_envs, n_steps, batch_size, n_epochs, network;
 VecNormalize; one torch thread), measured in one run, alternating, medians of the repeats. The
 residual env is :class:`agents.vec_env.ResidualVecEnv` (randomized training episodes); Pendulum is
-SB3's ``make_vec_env("Pendulum-v1")`` (a ``DummyVecEnv``). Goal: the residual env costs PPO at most
-20 % of its Pendulum throughput (ratio >= 0.8).
+SB3's ``make_vec_env("Pendulum-v1")`` (a ``DummyVecEnv``). The residual env and the PPO settings are
+built as ``train.py`` builds them (:func:`agents.training.make_train_env`), for ``--env-id``. Goal: the
+residual env costs PPO at most 20 % of its Pendulum throughput (ratio >= 0.8; not met, see
+``docs/performance.md``).
 
-Usage: ``python benchmarks/bench_ppo.py [--steps N] [--repeats R]``.
+Usage: ``python benchmarks/bench_ppo.py [--steps N] [--repeats R] [--env-id ID]``.
 """
 
 from __future__ import annotations
@@ -15,34 +17,40 @@ import argparse
 import statistics
 import time
 
+import gymnasium as gym
 import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.training import DEFAULT_HYPERPARAMS, PPO_KEYS, load_hyperparams
-from agents.vec_env import ResidualVecEnv
-from ffsm_gym.randomization import Randomization
+from agents.env import RESIDUAL_IDS
+from agents.training import DEFAULT_HYPERPARAMS, META_KEYS, load_hyperparams, make_train_env, schedules
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=32_768, help="agent steps per measurement")
     parser.add_argument("--repeats", type=int, default=3, help="alternating repeats")
+    parser.add_argument("--env-id", choices=list(RESIDUAL_IDS), default="FFSMResidual-v0",
+                        help="the residual task (its section of ppo.yml)")
     args = parser.parse_args()
     if args.steps < 1 or args.repeats < 1:
         parser.error("--steps and --repeats must be positive")
     torch.set_num_threads(1)
-    hp = load_hyperparams(DEFAULT_HYPERPARAMS)
+    hp = load_hyperparams(DEFAULT_HYPERPARAMS, args.env_id)
     n_envs = int(hp["n_envs"])
-    ppo_kwargs = {k: hp[k] for k in PPO_KEYS if k in hp}
+    ppo_kwargs = schedules({k: v for k, v in hp.items() if k not in META_KEYS})
+    norm = hp.get("normalize", {"norm_obs": True, "norm_reward": True})
+    run = {"env_kwargs": {**gym.spec(args.env_id).kwargs, **hp["env_kwargs"]}, "n_envs": n_envs,
+           "normalize": norm, "hyper": ppo_kwargs}
     makers = {
-        "Pendulum-v1": lambda: make_vec_env("Pendulum-v1", n_envs=n_envs, seed=0),
-        "FFSM residual": lambda: ResidualVecEnv(n_envs, randomization=Randomization()),
+        "Pendulum-v1": lambda: VecNormalize(make_vec_env("Pendulum-v1", n_envs=n_envs, seed=0),
+                                            gamma=ppo_kwargs.get("gamma", 0.99), **norm),
+        args.env_id: lambda: make_train_env(run, seed=0),
     }
     models = {}
     for name, make in makers.items():
-        models[name] = PPO(hp.get("policy", "MlpPolicy"), VecNormalize(make()), seed=0, device="cpu",
+        models[name] = PPO(hp.get("policy", "MlpPolicy"), make(), seed=0, device="cpu",
                            policy_kwargs=hp.get("policy_kwargs"), verbose=0, **ppo_kwargs)
         models[name].learn(ppo_kwargs["n_steps"] * n_envs)  # warm-up: compilation, first update
     rates: dict[str, list[float]] = {name: [] for name in models}
@@ -55,10 +63,11 @@ def main() -> None:
           f"batch_size={ppo_kwargs['batch_size']}, n_epochs={ppo_kwargs['n_epochs']}; "
           f"{args.repeats} repeats of {args.steps} agent steps, 1 torch thread")
     for name, values in rates.items():
-        print(f"{name:<16} median {statistics.median(values):>9,.0f} agent steps/s   "
+        print(f"{name:<20} median {statistics.median(values):>9,.0f} agent steps/s   "
               f"(min {min(values):,.0f}, max {max(values):,.0f})")
-    ratio = statistics.median(rates["FFSM residual"]) / statistics.median(rates["Pendulum-v1"])
-    print(f"ratio FFSM / Pendulum: {ratio:.2f} (goal >= 0.80: {'holds' if ratio >= 0.8 else 'FAILS'})")
+    ratio = statistics.median(rates[args.env_id]) / statistics.median(rates["Pendulum-v1"])
+    verdict = "holds" if ratio >= 0.8 else "FAILS"
+    print(f"ratio {args.env_id} / Pendulum: {ratio:.2f} (goal >= 0.80: {verdict})")
 
 
 if __name__ == "__main__":
