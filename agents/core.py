@@ -143,24 +143,29 @@ class ResidualCore:
             self._model_tiles = None
             start = np.ones(b, dtype=bool)
         mem, o = self.memory, split_observation(obs, self.n)
-        update = mem.valid & ~start if active is None else mem.valid & ~start & active
-        if update.any():
+        starting = bool(start.any())
+        update = mem.valid & ~start if starting else mem.valid
+        if active is not None:
+            update = update & active
+        # The estimate is only observed (and only averaged for the observation) with observe_estimate.
+        if self.config.observe_estimate and update.any():
             coupling, inertia = self._tiles(b)
             mem.estimate[update] = 0.0  # a filter step with alpha = 1 from 0 is the raw estimate exactly
             tde_update(coupling, inertia, o.q, o.qdot, mem.qdot, mem.command, self.torque_limit, self.dt, 1.0,
                        np.inf, update, mem.estimate)  # alpha = 1, no bound: the raw estimate
             mem.total[update] += mem.estimate[update]
             mem.count[update] += 1.0
-            if self.config.noise_gate > 0.0:
-                r = o.q[update] - mem.q[update] - 0.5 * self.dt * (o.qdot[update] + mem.qdot[update])
-                mem.noise_total[update] += 0.5 * (r * r).mean(axis=1)
-                mem.noise_count[update] += 1.0
-        for name in ("residual", "previous_action", "total", "previous_mean", "estimate", "base_sq",
-                     "base_abs"):
-            getattr(mem, name)[start] = 0.0
-        mem.count[start], mem.valid[start], mem.has_tau[start] = 0.0, False, False
-        mem.noise_total[start], mem.noise_count[start], mem.gate[start] = 0.0, 0.0, 1.0
-        mem.previous_error[start] = (o.q - o.qr)[start]
+        if self.config.noise_gate > 0.0 and update.any():
+            r = o.q[update] - mem.q[update] - 0.5 * self.dt * (o.qdot[update] + mem.qdot[update])
+            mem.noise_total[update] += 0.5 * (r * r).mean(axis=1)
+            mem.noise_count[update] += 1.0
+        if starting:
+            for name in ("residual", "previous_action", "total", "previous_mean", "estimate", "base_sq",
+                         "base_abs"):
+                getattr(mem, name)[start] = 0.0
+            mem.count[start], mem.valid[start], mem.has_tau[start] = 0.0, False, False
+            mem.noise_total[start], mem.noise_count[start], mem.gate[start] = 0.0, 0.0, 1.0
+            mem.previous_error[start] = (o.q - o.qr)[start]
         mem.qdot[:], mem.q[:] = o.qdot, o.q
         mem.base = self.controller.predict(obs, episode_start=start)[0]
         mem.surface[:] = self.controller.last_surface
