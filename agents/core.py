@@ -37,7 +37,11 @@ PhysicsStep = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray, d
 
 
 def base_controller(config: ResidualConfig, env: Any) -> SlidingModeController[Any]:
-    """The controller under the residual: ``config.base`` with ``config.gains_preset`` for ``env``."""
+    """The controller under the residual: ``config.base`` for ``env``, with ``config.gains_preset`` if set.
+
+    Raises:
+        ValueError: naming an unknown controller or preset.
+    """
     return make_controller(config.base, env, config.gains_preset)
 
 

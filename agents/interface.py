@@ -121,7 +121,6 @@ from typing import Any, Final
 
 import numpy as np
 
-from baselines.gains import DEFAULT_PRESET
 from ffsm_gym.checks import check_nonnegative, check_positive
 
 #: The agent observation's fields, in order (widths: ``n`` each, the last two ``n - 1``).
@@ -141,7 +140,9 @@ class ResidualConfig:
     #: [-] the most extra reaching gain on ``S``, as a multiple of the base's (0: no gain action)
     gain_limit: float = 0.0
     base: str = "tdlnsmc"  #: the controller underneath (a name of :data:`baselines.CONTROLLERS`)
-    gains_preset: str = DEFAULT_PRESET  #: its gain preset ("paper-high", "paper-low", ...)
+    #: its gain preset ("paper-high", "paper-low", ...); ``None``: the base's own (``tdlnsmc-tuned``:
+    #: the tuned gains; the paper's controllers and ``tdlnsmc-tde``: ``"paper-high"``)
+    gains_preset: str | None = None
     error_scale: float = 0.02  #: [rad] scale of angle errors in the observation
     rate_scale: float = 0.2  #: [rad/s] scale of rate errors in the observation
     surface_scale: float = 0.2  #: [rad/s] scale of the sliding variable in the observation
@@ -177,6 +178,9 @@ class ResidualConfig:
             raise ValueError(f"period must be a positive whole number of physics steps, got {self.period!r}")
         if not isinstance(self.base, str) or not self.base:
             raise ValueError(f"base must be a controller name, got {self.base!r}")
+        preset = self.gains_preset
+        if preset is not None and (not isinstance(preset, str) or not preset):
+            raise ValueError(f"gains_preset must be a preset name or None, got {self.gains_preset!r}")
         for name in ("residual_limit", "error_scale", "rate_scale", "surface_scale", "estimate_scale"):
             object.__setattr__(self, name, check_positive(name, getattr(self, name)))
         for name in ("sq_scale", "abs_scale"):

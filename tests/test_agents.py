@@ -61,8 +61,12 @@ def spy_steps(inner):
     return calls
 
 
-@pytest.mark.parametrize("base", ["tdlnsmc", "tdlnsmc-tde"])
+@pytest.mark.parametrize("base", ["tdlnsmc", "tdlnsmc-tde", "tdlnsmc-tuned"])
 def test_zero_residual_is_the_base_controller_exactly(base):
+    """The base is the named controller with its own gains.
+
+    ``tdlnsmc-tuned`` has the tuned ones (a default preset once silently replaced them by the paper's).
+    """
     env = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION), ResidualConfig(base=base))
     env.reset(seed=0)
     qs, rewards, done = [], [], False
@@ -664,6 +668,9 @@ def test_a_model_of_another_interface_version_is_refused_by_name(tiny_run, tmp_p
         (lambda: ResidualConfig(residual_limit=-1.0), "residual_limit"),
         (lambda: ResidualConfig(w_sq=-1.0), "w_sq"),
         (lambda: ResidualConfig(gain_limit=-1.0), "gain_limit"),
+        (lambda: ResidualConfig(gains_preset=""), "gains_preset"),
+        (lambda: ResidualTrackEnv(gym.make("FFSMTrack-v0"), ResidualConfig(gains_preset="paper-mid")),
+         "paper-mid"),
         (lambda: ResidualConfig(relative="yes"), "relative"),
         (lambda: ResidualConfig(episode_scales=1), "episode_scales"),
         (lambda: ResidualConfig(period_means="yes"), "period_means"),
