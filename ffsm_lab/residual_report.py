@@ -114,8 +114,12 @@ def find_runs(paths: Sequence[str | Path]) -> list[Run]:
     """The run directories among ``paths`` and their children (a run holds ``final/config.json``).
 
     Raises:
-        ValueError: if no run is found, or two runs are the same agent and seed.
+        ValueError: if no run is found, two runs are the same agent and seed, or a run trained on
+            another base controller than its env id's (``env_kwargs`` ``base``): the report's agents
+            and goals are those of the registered ids, so such a run would pass for one of them.
     """
+    from agents.env import RESIDUAL_IDS
+
     dirs: list[Path] = []
     for p in map(Path, paths):
         dirs += [p] if (p / "final" / "config.json").is_file() else sorted(
@@ -124,6 +128,10 @@ def find_runs(paths: Sequence[str | Path]) -> list[Run]:
     for d in dirs:
         config = json.loads((d / "final" / "config.json").read_text())
         key = (config.get("env_id", "FFSMResidual-v0"), config.get("algo", "ppo"))
+        base, expected = config.get("residual", {}).get("base"), RESIDUAL_IDS.get(key[0])
+        if base is not None and expected is not None and base != expected:
+            raise ValueError(f"{d}: trained on base {base!r}, not {key[0]}'s {expected!r}; the report "
+                             f"compares the registered agents {list(RESIDUAL_IDS)} only")
         agent = _agent_names().get(key, f"residual-{key[1]}" + ("-tde" if "TDE" in key[0] else ""))
         runs.append(Run(agent, int(config["seed"]), d, config))
     if not runs:

@@ -140,9 +140,10 @@ def test_an_agent_worse_than_the_tuned_gains_misses_that_goal():
     assert row.misses == ["summed IAE 1.500x tdlnsmc-tuned", "summed IATE 1.500x tdlnsmc-tuned"]
 
 
-def write_run(path, seed, env_id="FFSMResidual-v0", algo="ppo"):
+def write_run(path, seed, env_id="FFSMResidual-v0", algo="ppo", **config):
     (path / "final").mkdir(parents=True)
-    (path / "final" / "config.json").write_text(json.dumps({"seed": seed, "env_id": env_id, "algo": algo}))
+    (path / "final" / "config.json").write_text(json.dumps({"seed": seed, "env_id": env_id, "algo": algo,
+                                                            **config}))
     return path
 
 
@@ -173,6 +174,15 @@ def test_a_run_is_loaded_by_the_learned_policy_of_its_env_and_the_readme_names_i
     write_run(tmp_path / "other_s0", 0, env_id="FFSMOther-v0")
     with pytest.raises(ValueError, match="no learned policy is trained on 'FFSMOther-v0'"):
         rr._agent_policy(rr.find_runs([tmp_path / "other_s0"])[0])
+
+
+def test_a_run_on_another_base_than_its_env_ids_is_refused(tmp_path):
+    """A run of ``FFSMResidual-v0`` trained with ``base: tdlnsmc-tuned`` is no ``residual-ppo``."""
+    write_run(tmp_path / "paper_s0", 0, residual={"base": "tdlnsmc"})
+    assert [r.agent for r in rr.find_runs([tmp_path])] == ["residual-ppo"]
+    write_run(tmp_path / "tuned_s0", 0, residual={"base": "tdlnsmc-tuned"})
+    with pytest.raises(ValueError, match="tuned_s0: trained on base 'tdlnsmc-tuned', not FFSMResidual-v0's"):
+        rr.find_runs([tmp_path])
 
 
 def test_no_runs_or_a_repeated_seed_is_an_error(tmp_path):
