@@ -296,20 +296,29 @@ def _callbacks(run_dir: Path, config: dict[str, Any], train_env: Any, settings: 
         evaluation = EvalCallback(make_eval_env(config), n_eval_episodes=config["validation"]["episodes"],
                                   eval_freq=eval_freq, log_path=str(run_dir / "eval"), deterministic=True,
                                   verbose=0, callback_on_new_best=SaveAgent(run_dir / "best"))
-    _continue_learning_curve(evaluation, run_dir / "eval" / "evaluations.npz", config.get("num_timesteps", 0))
+    _continue_learning_curve(evaluation, run_dir / "eval" / "evaluations.npz", config.get("num_timesteps", 0),
+                             config["n_envs"])
     drain = getattr(evaluation, "drain", lambda: None)  # EvalCallback has nothing pending
     return [evaluation, Checkpoints(settings.checkpoint_freq, drain)]
 
 
-def _continue_learning_curve(evaluation: Any, path: Path, up_to: int) -> None:
+def _continue_learning_curve(evaluation: Any, path: Path, up_to: int, n_envs: int) -> None:
     """On resume, keep the evaluations up to step ``up_to`` and the best return seen so far.
 
     The file is rewritten without the later ones at once, so it never shows evaluations of the
-    abandoned continuation (a resume from an earlier checkpoint) beside the resumed run's.
+    abandoned continuation (a resume from an earlier checkpoint) beside the resumed run's. The
+    callback's call count continues from ``up_to`` (``n_envs`` agent steps a call), so the
+    validations fall on the uninterrupted run's steps: both SB3's ``EvalCallback`` and
+    :class:`~agents.validation.OverlappedValidation` validate when it is a multiple of their
+    ``eval_freq``, and a count restarted from 0 would shift every later validation by the
+    checkpoint's offset from that grid.
     """
     from agents.validation import write_curve
 
-    if up_to <= 0 or not path.is_file():
+    if up_to <= 0:
+        return
+    evaluation.n_calls = up_to // n_envs
+    if not path.is_file():
         return
     curve = np.load(path)
     keep = curve["timesteps"] <= up_to

@@ -506,6 +506,29 @@ def test_validation_in_a_worker_equals_sb3_s_eval_callback_in_the_training_proce
         np.testing.assert_array_equal(c[key], b[key], err_msg=key)
 
 
+@pytest.mark.parametrize("worker", [True, False])
+def test_a_resume_off_the_validation_grid_validates_on_the_uninterrupted_steps(tmp_path, worker):
+    """A checkpoint at step 128, validations every 192 steps: the resumed curve is at 192 and 384.
+
+    (The callback's call count once restarted at the checkpoint, which moved them to 320.)
+    """
+    import shutil
+
+    hp = tmp_path / "ppo.yml"
+    hp.write_text(TINY_HP.format(steps=384))
+    common = {"hyperparams": hp, "seed": 3, "eval_freq": 192, "checkpoint_freq": 128, "progress_bar": False,
+              "validation_episodes": 2, "validation_worker": worker}
+    straight = train(TrainSettings(out=tmp_path / "a", run_name="run", **common))
+    checkpoint = straight / "checkpoints" / "step_000000128"
+    copy = tmp_path / "b" / "run" / "checkpoints" / checkpoint.name
+    shutil.copytree(checkpoint, copy)
+    resumed = train(TrainSettings(out=tmp_path / "b", resume=copy, **common))
+    a, b = np.load(straight / "eval" / "evaluations.npz"), np.load(resumed / "eval" / "evaluations.npz")
+    assert list(a["timesteps"]) == [192, 384]
+    for key in a.files:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
 def test_a_resume_drops_the_evaluations_after_its_checkpoint_from_the_file(tmp_path):
     """The curve file keeps only what the resumed run continues, before any new validation."""
     from types import SimpleNamespace
@@ -516,7 +539,7 @@ def test_a_resume_drops_the_evaluations_after_its_checkpoint_from_the_file(tmp_p
     results = [[1.0, 3.0], [5.0, 5.0], [9.0, 9.0]]  # means 2, 5, 9: the best (9) is after the checkpoint
     np.savez(path, timesteps=[128, 256, 384], results=results, ep_lengths=[[10, 10]] * 3)
     evaluation = SimpleNamespace(best_mean_reward=-np.inf)
-    _continue_learning_curve(evaluation, path, up_to=256)
+    _continue_learning_curve(evaluation, path, up_to=256, n_envs=2)
     curve = np.load(path)
     assert list(curve["timesteps"]) == [128, 256] and curve["results"].tolist() == results[:2]
     assert evaluation.evaluations_timesteps == [128, 256] and evaluation.best_mean_reward == 5.0
@@ -562,10 +585,12 @@ def test_a_shipped_model_tracks_better_than_its_base_after_the_disturbance_onset
 
     A model with random or zero weights does not (zero: equal; random: worse).
     """
+    from agents.env import RESIDUAL_IDS
+    from agents.registry import LEARNED
     from ffsm_lab.evaluate import evaluate_policy
     from ffsm_lab.registry import CASES
 
-    base = "tdlnsmc-tde" if name.endswith("tde") else "tdlnsmc"
+    base = RESIDUAL_IDS[LEARNED[name].env_id]
     iae = {}
     for policy in (name, base):
         rows = evaluate_policy(policy, CASES["time-varying"], 1, progress=False).rows
