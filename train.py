@@ -51,9 +51,10 @@ def parse_args(argv: list[str] | None = None) -> TrainSettings:
 def parse_command(argv: list[str] | None = None) -> TrainCommand:
     """Parse the command line into a :class:`TrainCommand`."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    bases = ", ".join(f"{i} on {b}" for i, b in RESIDUAL_IDS.items())
     p.add_argument("--env-id", default=None, choices=list(RESIDUAL_IDS),
-                   help=f"the residual task (default {TrainSettings.env_id}: on TD-LnSMC; "
-                        "FFSMResidualTDE-v0: on TD-LnSMC + TDE)")
+                   help=f"the residual task, by the controller under the residual (default "
+                        f"{TrainSettings.env_id}): {bases}")
     p.add_argument("--algo", default=None, choices=list(ALGORITHMS),
                    help=f"learning algorithm (default {TrainSettings.algo})")
     p.add_argument("--timesteps", type=int, help="total agent steps (default: n_timesteps of the file)")

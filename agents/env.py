@@ -1,7 +1,8 @@
 """``FFSMTrack-v0`` seen by a residual agent, as a Gymnasium wrapper (one agent step per period).
 
-Importing :mod:`agents` registers ``FFSMResidual-v0`` (the residual on TD-LnSMC) and
-``FFSMResidualTDE-v0`` (on TD-LnSMC + TDE), so that Gymnasium clients such as rl-zoo3
+Importing :mod:`agents` registers ``FFSMResidual-v0`` (the residual on TD-LnSMC),
+``FFSMResidualTDE-v0`` (on TD-LnSMC + TDE) and ``FFSMResidualTuned-v0`` (on TD-LnSMC with the tuned
+gains, ``tdlnsmc-tuned``), so that Gymnasium clients such as rl-zoo3
 (``--gym-packages agents``) train them; :func:`make_residual_env` is their entry point.
 """
 
@@ -20,13 +21,16 @@ from gymnasium import spaces
 from agents.core import ResidualCore, base_controller
 from agents.interface import ResidualConfig, observation_size
 from baselines import CONTROLLERS
+from baselines.registry import TUNED_BASE
 from ffsm_gym.checks import as_vector, check_at_most, check_nonnegative
 from ffsm_gym.env import FFSMTrackEnv
 from ffsm_gym.params import MAX_REPORTED
 from ffsm_gym.randomization import Randomization
 
-#: The registered residual-agent ids and the controller under each residual.
-RESIDUAL_IDS: Final = {"FFSMResidual-v0": "tdlnsmc", "FFSMResidualTDE-v0": "tdlnsmc-tde"}
+#: The registered residual-agent ids and the controller under each residual (``FFSMResidualTuned-v0``,
+#: on TD-LnSMC with the tuned gains, exists once the tuned preset is committed, as that controller).
+RESIDUAL_IDS: Final = {"FFSMResidual-v0": "tdlnsmc", "FFSMResidualTDE-v0": "tdlnsmc-tde",
+                       **({"FFSMResidualTuned-v0": TUNED_BASE} if TUNED_BASE in CONTROLLERS else {})}
 
 
 class ResidualTrackEnv(gym.Wrapper):
@@ -216,7 +220,7 @@ def residual_setup(base: str = "tdlnsmc", randomize: bool = True,
 def make_residual_env(base: str = "tdlnsmc", randomize: bool = True,
                       scenarios: Sequence[str] = ("time-varying",), noise_std: float | Sequence[float] = 0.0,
                       **interface: Any) -> gym.Env:
-    """The entry point of the registered residual ids (``FFSMResidual-v0``, ``FFSMResidualTDE-v0``).
+    """The entry point of the registered residual ids (:data:`RESIDUAL_IDS`).
 
     Keywords: :func:`residual_setup`. With several scenarios or noise levels each episode runs one
     pair of them, drawn uniformly.

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
+from baselines.registry import CONTROLLERS, TUNED_BASE
+
 
 @dataclass(frozen=True)
 class LearnedPolicySpec:
@@ -66,4 +68,9 @@ LEARNED: Final[dict[str, LearnedPolicySpec]] = {s.name: s for s in (
                       "PPO residual on TD-LnSMC + time-delay estimation (table 2 gains), noise-gated",
                       env_id="FFSMResidualTDE-v0",
                       deployment={"noise_gate": 0.015, "noise_floor": 0.001}),
+    # Whether learning adds anything to tuning the gains (docs/residual_agent.md, "A residual on the
+    # tuned gains"); its env id exists once the tuned preset is committed.
+    *([LearnedPolicySpec("residual-ppo-tuned", "residual PPO on tuned", "residual_ppo_tuned",
+                         "PPO residual on TD-LnSMC with the tuned gains (tdlnsmc-tuned)",
+                         env_id="FFSMResidualTuned-v0")] if TUNED_BASE in CONTROLLERS else []),
 )}

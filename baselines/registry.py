@@ -54,6 +54,8 @@ class ControllerSpec:
         return self.cls.from_env(env, chosen, **{**self.options, **overrides})
 
 
+#: The name of TD-LnSMC with the tuned gains (registered once the tuned preset is committed).
+TUNED_BASE: Final = "tdlnsmc-tuned"
 #: The controllers by policy name, in table order.
 CONTROLLERS: Final[dict[str, ControllerSpec]] = {s.name: s for s in (
     ControllerSpec(TDLnSMC, summary="the paper's time-delay logarithmic SMC", paper=True),
@@ -62,7 +64,7 @@ CONTROLLERS: Final[dict[str, ControllerSpec]] = {s.name: s for s in (
     ControllerSpec(FOSMC, summary="fractional-order SMC (Grunwald-Letnikov)", paper=True),
     ControllerSpec(TDLnSMCTDE, summary="peer: TD-LnSMC plus a time-delay estimate of the lumped uncertainty"),
     # The tuned peer exists once its preset is committed (python evaluate.py --tune tdlnsmc).
-    *([ControllerSpec(TDLnSMC, "tdlnsmc-tuned", "TD-LnSMC (tuned)", preset=TUNED,
+    *([ControllerSpec(TDLnSMC, TUNED_BASE, "TD-LnSMC (tuned)", preset=TUNED,
                       summary="peer: TD-LnSMC with gains tuned on the training distribution")]
       if TUNED in TDLnSMCGains.presets() else []),
 )}

@@ -2,8 +2,9 @@
 
 Every training run directory given (``train.py``'s output; ``--runs`` also takes parents of run
 directories) is one seed of one agent: its ``config.json`` names the env id and the algorithm, so
-runs group into agents (``residual-ppo`` on TD-LnSMC, ``residual-ppo-tde`` on TD-LnSMC + TDE, other
-algorithms ``residual-<algo>``). Each seed's ``best/`` model (selected on validation episodes, seeds
+runs group into agents (``residual-ppo`` on TD-LnSMC, ``residual-ppo-tde`` on TD-LnSMC + TDE,
+``residual-ppo-tuned`` on the tuned gains; other algorithms ``residual-<algo>``,
+``residual-<algo>-tde``, ...). Each seed's ``best/`` model (selected on validation episodes, seeds
 from 700000) is evaluated beside the peers (TD-LnSMC, ``tdlnsmc-tuned``, ``tdlnsmc-tde``) on the
 cases of :data:`CASES`, whose seeds are disjoint from training, tuning and validation.
 
@@ -80,6 +81,17 @@ GOAL_CASES: Final = ("time-varying", "constant", "randomized")
 HEADLINE: Final = ("IAE", "IATE")
 #: The metrics of the per-case tables.
 CASE_METRICS: Final = ("IAE", "IATE", "ISE", "torque_tv")
+#: The agents checked against their own base controller (goal 2's checks), and that base.
+OWN_BASE: Final = {"residual-ppo-tde": "tdlnsmc-tde", "residual-ppo-tuned": "tdlnsmc-tuned"}
+#: What each agent's goals are, in the README (an agent without an entry has no goal rows).
+GOAL_TEXT: Final = {
+    "residual-ppo": "goal 1: below TD-LnSMC on every joint in the three goal cases, and below "
+                    "`tdlnsmc-tuned` on the randomized case",
+    "residual-ppo-tde": "goal 2: below `tdlnsmc-tde` on the randomized and noisy cases, not above it "
+                        "out of distribution",
+    "residual-ppo-tuned": "not a goal of the issue; goal 2's checks against its own base, "
+                          "`tdlnsmc-tuned`",
+}
 #: Goal thresholds: ISE at most this factor of TD-LnSMC's; torque total variation at most this.
 ISE_SLACK: Final = 1.005
 TV_LIMIT: Final = 1.25
@@ -132,7 +144,7 @@ def find_runs(paths: Sequence[str | Path]) -> list[Run]:
         if base is not None and expected is not None and base != expected:
             raise ValueError(f"{d}: trained on base {base!r}, not {key[0]}'s {expected!r}; the report "
                              f"compares the registered agents {list(RESIDUAL_IDS)} only")
-        agent = _agent_names().get(key, f"residual-{key[1]}" + ("-tde" if "TDE" in key[0] else ""))
+        agent = _agent_names().get(key) or _other_algorithm(*key)
         runs.append(Run(agent, int(config["seed"]), d, config))
     if not runs:
         raise ValueError(f"no training run (a directory with final/config.json) in {[str(p) for p in paths]}")
@@ -200,6 +212,12 @@ def _agent_names() -> dict[tuple[str, str], str]:
     from agents.registry import LEARNED
 
     return {(spec.env_id, spec.algo): name for name, spec in LEARNED.items()}
+
+
+def _other_algorithm(env_id: str, algo: str) -> str:
+    """The agent name of a run of ``algo`` on a policy's env id (``residual-sac-tde``: SAC on TDE's)."""
+    policy = next((name for (e, _), name in _agent_names().items() if e == env_id), "residual-ppo")
+    return policy.replace("residual-ppo", f"residual-{algo}", 1)
 
 
 def _agent_policy(run: Run) -> str:
@@ -316,8 +334,10 @@ def goal_rows(results: Mapping[str, Mapping[str, Evaluation]], runs: Sequence[Ru
     most :data:`ISE_SLACK` of it, torque total variation at most :data:`TV_LIMIT` of it; and summed IAE
     and IATE below ``tdlnsmc-tuned``'s on the randomized case. ``residual-ppo-tde``: summed IAE and
     IATE below ``tdlnsmc-tde``'s on the randomized and the noisy cases, and not above it on the
-    out-of-distribution cases. Every comparison is the ratio of the means over the case's episodes
-    (:func:`ffsm_lab.records.mean_ratio`), as the tuning's constraints.
+    out-of-distribution cases. ``residual-ppo-tuned`` (not a goal of the issue) is held to the same
+    checks against its own base, ``tdlnsmc-tuned`` (:data:`OWN_BASE`). Every comparison is the ratio
+    of the means over the case's episodes (:func:`ffsm_lab.records.mean_ratio`), as the tuning's
+    constraints.
     """
     out = []
     for run in runs:
@@ -334,13 +354,12 @@ def goal_rows(results: Mapping[str, Mapping[str, Evaluation]], runs: Sequence[Ru
                 if tv > TV_LIMIT:
                     misses.append(f"{name} torque TV {tv:.2f}x TD-LnSMC")
             misses += _peer_misses(results["randomized"], run, "tdlnsmc-tuned", strict=True)
-        elif run.agent == "residual-ppo-tde":
+        elif run.agent in OWN_BASE:
+            peer = OWN_BASE[run.agent]
             for name in ("randomized", "noise-0.01", "noise-0.05"):
-                misses += [f"{name}: {m}"
-                           for m in _peer_misses(results[name], run, "tdlnsmc-tde", strict=True)]
+                misses += [f"{name}: {m}" for m in _peer_misses(results[name], run, peer, strict=True)]
             for name in OOD_CASES:
-                misses += [f"{name}: {m}"
-                           for m in _peer_misses(results[name], run, "tdlnsmc-tde", strict=False)]
+                misses += [f"{name}: {m}" for m in _peer_misses(results[name], run, peer, strict=False)]
         else:
             continue
         out.append(GoalRow(run.label, not misses, misses))
@@ -597,7 +616,8 @@ def _readme(results: Mapping[str, Mapping[str, Evaluation]], runs: Sequence[Run]
         if not mine:
             continue
         passed = sum(g.passed for g in mine)
-        lines.append(f"- **{agent}**: {passed} of {len(mine)} seeds meet every goal.")
+        what = f" ({GOAL_TEXT[agent]})" if agent in GOAL_TEXT else ""
+        lines.append(f"- **{agent}**{what}: {passed} of {len(mine)} seeds meet every goal.")
         lines += [f"  - {g.label}: " + ("meets every goal" if g.passed else "misses " + "; ".join(g.misses))
                   for g in mine]
     lines += ["", "## Statistics per case", ""]

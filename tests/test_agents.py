@@ -579,7 +579,7 @@ def test_policy_on_the_plain_env_equals_the_training_interface(tiny_run, noise_s
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["residual-ppo", "residual-ppo-tde"])
+@pytest.mark.parametrize("name", ["residual-ppo", "residual-ppo-tde", "residual-ppo-tuned"])
 def test_a_shipped_model_tracks_better_than_its_base_after_the_disturbance_onset(name):
     """The shipped agents improve on their base controller in the paper's case (10-20 s).
 

@@ -140,6 +140,21 @@ def test_an_agent_worse_than_the_tuned_gains_misses_that_goal():
     assert row.misses == ["summed IAE 1.500x tdlnsmc-tuned", "summed IATE 1.500x tdlnsmc-tuned"]
 
 
+def test_the_agent_on_the_tuned_gains_is_checked_against_them_not_against_tde():
+    """Between the two peers (TDE worse, tuned better), ``residual-ppo-tuned`` misses against its own base."""
+    results = goal_results(1.1)
+    for evs in results.values():
+        evs["tdlnsmc-tuned"] = uniform("tdlnsmc-tuned", 1.0)
+        for label in ("residual-ppo-tuned s0", "residual-ppo-tde s0"):
+            evs[label] = uniform(label, 1.1)
+    [row] = rr.goal_rows(results, [rr.Run("residual-ppo-tuned", 0, None, {})])
+    assert not row.passed and len(row.misses) == 2 * (3 + len(rr.OOD_CASES))
+    assert row.misses[:2] == ["randomized: summed IAE 1.100x tdlnsmc-tuned",
+                              "randomized: summed IATE 1.100x tdlnsmc-tuned"]
+    [tde] = rr.goal_rows(results, [rr.Run("residual-ppo-tde", 0, None, {})])
+    assert tde.passed  # the same numbers under the TDE agent's name: 1.1 < tdlnsmc-tde's 1.2
+
+
 def write_run(path, seed, env_id="FFSMResidual-v0", algo="ppo", **config):
     (path / "final").mkdir(parents=True)
     (path / "final" / "config.json").write_text(json.dumps({"seed": seed, "env_id": env_id, "algo": algo,

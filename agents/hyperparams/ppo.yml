@@ -40,3 +40,9 @@ FFSMResidualTDE-v0:
     scenarios: [time-varying, constant]
     period_means: true
     observe_estimate: false
+
+FFSMResidualTuned-v0:
+  # The residual on TD-LnSMC with the tuned gains (tdlnsmc-tuned, from the id): FFSMResidual-v0's
+  # recipe unchanged, to ask whether learning adds anything to what tuning the gains gives
+  # (docs/residual_agent.md, "A residual on the tuned gains").
+  <<: *residual
