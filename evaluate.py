@@ -86,7 +86,7 @@ the classical peers (ffsm_lab.peers_report; a few minutes):
 TD-LnSMC, a raised gain, the tuned gains and time-delay estimation on the nominal, constant, held-out
 randomized and noisy cases, and the estimate's filter and bound under noise.
 
-the residual agents (ffsm_lab.residual_report; the stats extra; about 20 minutes for 11 runs, --workers 2):
+the residual agents (ffsm_lab.residual_report; the stats extra; about 30 minutes for 16 runs, --workers 2):
   python evaluate.py --report residual --runs runs/train [runs/train_tde ...] [--out reports/residual]
 evaluates each training run's validation-selected model beside the peers on the nominal, constant,
 held-out randomized (--episodes, default 50), noisy and out-of-distribution cases (payload, 40 N m,
