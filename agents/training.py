@@ -156,7 +156,7 @@ def _parse_dict(path: Path, key: str, text: str) -> dict[str, Any]:
     return value
 
 
-def _run_config(settings: TrainSettings, params: dict[str, Any], hyperparams: Path) -> dict[str, Any]:
+def run_config(settings: TrainSettings, params: dict[str, Any], hyperparams: Path) -> dict[str, Any]:
     """The JSON-serializable record of everything that defines the run."""
     import gymnasium as gym
     import stable_baselines3
@@ -406,7 +406,7 @@ def train(settings: TrainSettings) -> Path:
         hyperparams = settings.hyperparams or HYPERPARAMS_DIR / f"{settings.algo}.yml"
         params = load_hyperparams(hyperparams, settings.env_id, settings.algo)
         params.update(settings.extra)
-        config = _run_config(settings, params, hyperparams)
+        config = run_config(settings, params, hyperparams)
         done = 0
     _check_counts(config)
     algorithm = algorithm_class(config["algo"])

@@ -17,14 +17,20 @@ import argparse
 import statistics
 import time
 
-import gymnasium as gym
 import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
 from agents.env import RESIDUAL_IDS
-from agents.training import DEFAULT_HYPERPARAMS, META_KEYS, load_hyperparams, make_train_env, schedules
+from agents.training import (
+    DEFAULT_HYPERPARAMS,
+    TrainSettings,
+    load_hyperparams,
+    make_train_env,
+    run_config,
+    schedules,
+)
 
 
 def main() -> None:
@@ -37,12 +43,9 @@ def main() -> None:
     if args.steps < 1 or args.repeats < 1:
         parser.error("--steps and --repeats must be positive")
     torch.set_num_threads(1)
-    hp = load_hyperparams(DEFAULT_HYPERPARAMS, args.env_id)
-    n_envs = int(hp["n_envs"])
-    ppo_kwargs = schedules({k: v for k, v in hp.items() if k not in META_KEYS})
-    norm = hp.get("normalize", {"norm_obs": True, "norm_reward": True})
-    run = {"env_kwargs": {**gym.spec(args.env_id).kwargs, **hp["env_kwargs"]}, "n_envs": n_envs,
-           "normalize": norm, "hyper": ppo_kwargs}
+    run = run_config(TrainSettings(env_id=args.env_id), load_hyperparams(DEFAULT_HYPERPARAMS, args.env_id),
+                     DEFAULT_HYPERPARAMS)
+    n_envs, norm, ppo_kwargs = run["n_envs"], run["normalize"], schedules(run["hyper"])
     makers = {
         "Pendulum-v1": lambda: VecNormalize(make_vec_env("Pendulum-v1", n_envs=n_envs, seed=0),
                                             gamma=ppo_kwargs.get("gamma", 0.99), **norm),
@@ -50,8 +53,8 @@ def main() -> None:
     }
     models = {}
     for name, make in makers.items():
-        models[name] = PPO(hp.get("policy", "MlpPolicy"), make(), seed=0, device="cpu",
-                           policy_kwargs=hp.get("policy_kwargs"), verbose=0, **ppo_kwargs)
+        models[name] = PPO(run["policy"], make(), seed=0, device="cpu",
+                           policy_kwargs=run["policy_kwargs"], verbose=0, **ppo_kwargs)
         models[name].learn(ppo_kwargs["n_steps"] * n_envs)  # warm-up: compilation, first update
     rates: dict[str, list[float]] = {name: [] for name in models}
     for r in range(args.repeats):
