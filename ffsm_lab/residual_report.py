@@ -81,16 +81,15 @@ GOAL_CASES: Final = ("time-varying", "constant", "randomized")
 HEADLINE: Final = ("IAE", "IATE")
 #: The metrics of the per-case tables.
 CASE_METRICS: Final = ("IAE", "IATE", "ISE", "torque_tv")
-#: The agents checked against their own base controller (goal 2's checks), and that base.
-OWN_BASE: Final = {"residual-ppo-tde": "tdlnsmc-tde", "residual-ppo-tuned": "tdlnsmc-tuned"}
-#: What each agent's goals are, in the README (an agent without an entry has no goal rows).
+#: The agent of goal 1 (checked against TD-LnSMC joint by joint and against ``tdlnsmc-tuned``); every
+#: other learned policy is held to goal 2's checks against its own base (:func:`own_base`).
+GOAL1_AGENT: Final = "residual-ppo"
+#: What the issue's goals are for its two agents, in the README (the others': :func:`goal_text`).
 GOAL_TEXT: Final = {
-    "residual-ppo": "goal 1: below TD-LnSMC on every joint in the three goal cases, and below "
-                    "`tdlnsmc-tuned` on the randomized case",
+    GOAL1_AGENT: "goal 1: below TD-LnSMC on every joint in the three goal cases, and below "
+                 "`tdlnsmc-tuned` on the randomized case",
     "residual-ppo-tde": "goal 2: below `tdlnsmc-tde` on the randomized and noisy cases, not above it "
                         "out of distribution",
-    "residual-ppo-tuned": "not a goal of the issue; goal 2's checks against its own base, "
-                          "`tdlnsmc-tuned`",
 }
 #: Goal thresholds: ISE at most this factor of TD-LnSMC's; torque total variation at most this.
 ISE_SLACK: Final = 1.005
@@ -214,9 +213,16 @@ def _agent_names() -> dict[tuple[str, str], str]:
     return {(spec.env_id, spec.algo): name for name, spec in LEARNED.items()}
 
 
+def _env_policy(env_id: str) -> str | None:
+    """The learned policy trained on ``env_id`` (the first of :data:`agents.registry.LEARNED`), if any."""
+    from agents.registry import LEARNED
+
+    return next((name for name, spec in LEARNED.items() if spec.env_id == env_id), None)
+
+
 def _other_algorithm(env_id: str, algo: str) -> str:
     """The agent name of a run of ``algo`` on a policy's env id (``residual-sac-tde``: SAC on TDE's)."""
-    policy = next((name for (e, _), name in _agent_names().items() if e == env_id), "residual-ppo")
+    policy = _env_policy(env_id) or GOAL1_AGENT
     return policy.replace("residual-ppo", f"residual-{algo}", 1)
 
 
@@ -229,13 +235,34 @@ def _agent_policy(run: Run) -> str:
     Raises:
         ValueError: if no learned policy is trained on the run's env id.
     """
+    env_id = run.config.get("env_id", "FFSMResidual-v0")
+    if (name := _env_policy(env_id)) is None:
+        raise ValueError(f"{run.path}: no learned policy is trained on {env_id!r}")
+    return name
+
+
+def own_base(agent: str) -> str | None:
+    """The base controller a learned policy is held to goal 2's checks against, or ``None``.
+
+    The base of its env id (:data:`agents.env.RESIDUAL_IDS`) for every learned policy of
+    :data:`agents.registry.LEARNED` but :data:`GOAL1_AGENT`; ``None`` for that one and for the runs
+    of other algorithms (``residual-sac``), which have no goal rows.
+    """
+    from agents.env import RESIDUAL_IDS
     from agents.registry import LEARNED
 
-    env_id = run.config.get("env_id", "FFSMResidual-v0")
-    for name, spec in LEARNED.items():
-        if spec.env_id == env_id:
-            return name
-    raise ValueError(f"{run.path}: no learned policy is trained on {env_id!r}")
+    spec = LEARNED.get(agent)
+    return None if spec is None or agent == GOAL1_AGENT else RESIDUAL_IDS[spec.env_id]
+
+
+def goal_text(agent: str) -> str | None:
+    """What ``agent``'s goal rows check, for the README (``None``: it has none)."""
+    if agent in GOAL_TEXT:
+        return GOAL_TEXT[agent]
+    base = own_base(agent)
+    if base is None:
+        return None
+    return f"not a goal of the issue; goal 2's checks against its own base, `{base}`"
 
 
 class _Unit(NamedTuple):
@@ -334,15 +361,15 @@ def goal_rows(results: Mapping[str, Mapping[str, Evaluation]], runs: Sequence[Ru
     most :data:`ISE_SLACK` of it, torque total variation at most :data:`TV_LIMIT` of it; and summed IAE
     and IATE below ``tdlnsmc-tuned``'s on the randomized case. ``residual-ppo-tde``: summed IAE and
     IATE below ``tdlnsmc-tde``'s on the randomized and the noisy cases, and not above it on the
-    out-of-distribution cases. ``residual-ppo-tuned`` (not a goal of the issue) is held to the same
-    checks against its own base, ``tdlnsmc-tuned`` (:data:`OWN_BASE`). Every comparison is the ratio
-    of the means over the case's episodes (:func:`ffsm_lab.records.mean_ratio`), as the tuning's
-    constraints.
+    out-of-distribution cases. ``residual-ppo-tuned`` (not a goal of the issue), as every other learned
+    policy, is held to the same checks against its own base, ``tdlnsmc-tuned`` (:func:`own_base`).
+    Every comparison is the ratio of the means over the case's episodes
+    (:func:`ffsm_lab.records.mean_ratio`), as the tuning's constraints.
     """
     out = []
     for run in runs:
         misses: list[str] = []
-        if run.agent == "residual-ppo":
+        if run.agent == GOAL1_AGENT:
             for name in GOAL_CASES:
                 evs = results[name]
                 for metric, limit in (("IAE", 1.0), ("IATE", 1.0), ("ISE", ISE_SLACK)):
@@ -354,8 +381,7 @@ def goal_rows(results: Mapping[str, Mapping[str, Evaluation]], runs: Sequence[Ru
                 if tv > TV_LIMIT:
                     misses.append(f"{name} torque TV {tv:.2f}x TD-LnSMC")
             misses += _peer_misses(results["randomized"], run, "tdlnsmc-tuned", strict=True)
-        elif run.agent in OWN_BASE:
-            peer = OWN_BASE[run.agent]
+        elif (peer := own_base(run.agent)) is not None:
             for name in ("randomized", "noise-0.01", "noise-0.05"):
                 misses += [f"{name}: {m}" for m in _peer_misses(results[name], run, peer, strict=True)]
             for name in OOD_CASES:
@@ -616,7 +642,7 @@ def _readme(results: Mapping[str, Mapping[str, Evaluation]], runs: Sequence[Run]
         if not mine:
             continue
         passed = sum(g.passed for g in mine)
-        what = f" ({GOAL_TEXT[agent]})" if agent in GOAL_TEXT else ""
+        what = f" ({text})" if (text := goal_text(agent)) else ""
         lines.append(f"- **{agent}**{what}: {passed} of {len(mine)} seeds meet every goal.")
         lines += [f"  - {g.label}: " + ("meets every goal" if g.passed else "misses " + "; ".join(g.misses))
                   for g in mine]

@@ -155,6 +155,24 @@ def test_the_agent_on_the_tuned_gains_is_checked_against_them_not_against_tde():
     assert tde.passed  # the same numbers under the TDE agent's name: 1.1 < tdlnsmc-tde's 1.2
 
 
+def test_each_learned_policy_but_goal_ones_is_checked_against_the_base_of_its_env_id(monkeypatch):
+    """A policy added to ``LEARNED`` gets goal rows against its env id's base, with no report edit."""
+    from agents.registry import LEARNED, LearnedPolicySpec
+
+    assert rr.own_base("residual-ppo") is None and rr.own_base("residual-sac") is None
+    assert rr.own_base("residual-ppo-tde") == "tdlnsmc-tde"
+    assert rr.goal_text("residual-ppo-tuned") == ("not a goal of the issue; goal 2's checks against its own "
+                                                  "base, `tdlnsmc-tuned`")
+    monkeypatch.setitem(LEARNED, "residual-ppo-new", LearnedPolicySpec("residual-ppo-new", "new", "none",
+                                                                       env_id="FFSMResidualTDE-v0"))
+    results = goal_results(1.3)  # above tdlnsmc-tde's 1.2 everywhere
+    for evs in results.values():
+        evs["residual-ppo-new s0"] = uniform("residual-ppo-new s0", 1.3)
+    [row] = rr.goal_rows(results, [rr.Run("residual-ppo-new", 0, None, {})])
+    assert row.misses[0] == "randomized: summed IAE 1.083x tdlnsmc-tde"
+    assert rr.goal_rows(results, [rr.Run("residual-sac", 0, None, {})]) == []
+
+
 def write_run(path, seed, env_id="FFSMResidual-v0", algo="ppo", **config):
     (path / "final").mkdir(parents=True)
     (path / "final" / "config.json").write_text(json.dumps({"seed": seed, "env_id": env_id, "algo": algo,
