@@ -36,7 +36,7 @@ from ffsm_gym.randomization import HELD_OUT_SEED
 from ffsm_lab.backends import Backend, run_units
 from ffsm_lab.evaluate import Evaluation, evaluate_policy
 from ffsm_lab.peers_report import Peer, peers
-from ffsm_lab.records import episode_ratios, mean_ratio, write_metrics_csv
+from ffsm_lab.records import episode_ratios, mean_ratio, per_episode, write_metrics_csv
 from ffsm_lab.registry import CASES, EvalCase, get_policy
 from ffsm_lab.stats import Interval, improvement_probability, mean_ci, seed_aggregate
 from ffsm_lab.sweep.spec import BaseCase
@@ -354,6 +354,49 @@ class GoalRow(NamedTuple):
     misses: list[str]
 
 
+#: The metric windows of :func:`window_means`: the whole episode, before and after the disturbance onset.
+WINDOWS: Final = ("full", "pre", "post")
+
+
+def window_means(evs: Mapping[str, Evaluation], labels: Sequence[str],
+                 metric: str = "IAE") -> dict[str, float]:
+    """Window -> the summed-over-joints ``metric`` of the runs ``labels`` (or one peer), in its unit.
+
+    The mean over the runs of each run's mean over its non-diverged episodes, for each of
+    :data:`WINDOWS` ("pre": from 0 s to the episode's onset, the initial transient included). NaN for
+    a window some run has no rows of (episodes that end before the onset).
+    """
+    out = {}
+    for window in WINDOWS:
+        per_run = [list(per_episode(evs[label].rows, metric, window=window).values()) for label in labels]
+        out[window] = float(np.mean([np.mean(v) for v in per_run])) if all(per_run) else math.nan
+    return out
+
+
+def window_text(evs: Mapping[str, Evaluation], agents: Mapping[str, Sequence[str]],
+                others: Sequence[str]) -> str:
+    """Where one case's summed IAE lies, before and after the onset: a table and a generated sentence.
+
+    The sentence splits the gap between :data:`GOAL1_AGENT` and ``tdlnsmc-tuned`` (goal 1's summed IAE)
+    into the two windows, when both are in ``evs``.
+    """
+    groups = {REFERENCE: [REFERENCE], **{p: [p] for p in others}, **agents}
+    table = {name: window_means(evs, labels) for name, labels in groups.items()}
+    header = ["policy", "summed IAE [rad s]", "before the onset [rad s]", "after the onset [rad s]",
+              "share before"]
+    body = [[name, f"{w['full']:.4f}", f"{w['pre']:.4f}", f"{w['post']:.4f}", f"{w['pre'] / w['full']:.0%}"]
+            for name, w in table.items()]
+    lines = [markdown_table(header, body, numeric=False), "",
+             "Agents: the mean over seeds of each seed's mean over the episodes. Before the onset holds the "
+             "initial transient from the start's error."]
+    if GOAL1_AGENT in table and "tdlnsmc-tuned" in table:
+        mine, tuned = table[GOAL1_AGENT], table["tdlnsmc-tuned"]
+        pre, post = mine["pre"] - tuned["pre"], mine["post"] - tuned["post"]
+        lines += ["", f"{GOAL1_AGENT} minus `tdlnsmc-tuned`: {mine['full'] - tuned['full']:+.4f} rad s of "
+                      f"summed IAE, {pre:+.4f} before the onset and {post:+.4f} after it."]
+    return "\n".join(lines)
+
+
 def goal_rows(results: Mapping[str, Mapping[str, Evaluation]], runs: Sequence[Run]) -> list[GoalRow]:
     """Per seed: the goals of issue 11, with the margin of every miss.
 
@@ -646,6 +689,9 @@ def _readme(results: Mapping[str, Mapping[str, Evaluation]], runs: Sequence[Run]
         lines.append(f"- **{agent}**{what}: {passed} of {len(mine)} seeds meet every goal.")
         lines += [f"  - {g.label}: " + ("meets every goal" if g.passed else "misses " + "; ".join(g.misses))
                   for g in mine]
+    if "randomized" in results and not math.isnan(window_means(results["randomized"], [REFERENCE])["post"]):
+        lines += ["", f"## Where the error lies: the randomized case ({counts['randomized']} episodes)", "",
+                  window_text(results["randomized"], agents, others)]
     lines += ["", "## Statistics per case", ""]
     for name, evs in results.items():
         lines += [f"### {case(name).label} ({counts[name]} episode(s))", ""]

@@ -173,6 +173,29 @@ def test_each_learned_policy_but_goal_ones_is_checked_against_the_base_of_its_en
     assert rr.goal_rows(results, [rr.Run("residual-sac", 0, None, {})]) == []
 
 
+def windowed(label, pre, post):
+    """An evaluation whose episode j has IAE ``pre[j]`` before the onset and ``post[j]`` after, per joint."""
+    rows = [MetricRow(joint, "IAE", "integral", window, float(v), "", episode=j, seed=j)
+            for window, values in (("pre", pre), ("post", post), ("full", np.add(pre, post)))
+            for j, v in enumerate(values) for joint in JOINTS]
+    return Evaluation(label, "randomized", SimpleNamespace(rows=rows))
+
+
+def test_the_error_is_split_at_the_onset_and_averaged_over_episodes_then_seeds():
+    evs = {"tdlnsmc": windowed("tdlnsmc", [1.0, 3.0], [1.0, 1.0]),
+           "tdlnsmc-tuned": windowed("tdlnsmc-tuned", [1.0, 1.0], [0.0, 0.5]),
+           "residual-ppo s0": windowed("residual-ppo s0", [2.0, 2.0], [0.5, 0.5]),
+           "residual-ppo s1": windowed("residual-ppo s1", [1.0, 1.0, 4.0], [0.5, 0.5, 0.5])}
+    mine = rr.window_means(evs, ["residual-ppo s0", "residual-ppo s1"])
+    # summed over 3 joints; seed 0's episode mean 6 (pre), seed 1's 6: not the pooled mean over 5 episodes
+    assert mine == pytest.approx({"pre": 6.0, "post": 1.5, "full": 7.5})
+    text = rr.window_text(evs, {"residual-ppo": ["residual-ppo s0", "residual-ppo s1"]}, ["tdlnsmc-tuned"])
+    assert "| tdlnsmc | 9.0000 | 6.0000 | 3.0000 | 67% |" in text
+    assert "residual-ppo minus `tdlnsmc-tuned`: +3.7500 rad s of summed IAE, +3.0000 before the onset and " \
+           "+0.7500 after it." in text
+    assert np.isnan(rr.window_means({"a": uniform("a", 1.0)}, ["a"])["pre"])  # no onset in the episodes
+
+
 def write_run(path, seed, env_id="FFSMResidual-v0", algo="ppo", **config):
     (path / "final").mkdir(parents=True)
     (path / "final" / "config.json").write_text(json.dumps({"seed": seed, "env_id": env_id, "algo": algo,
