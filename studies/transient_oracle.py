@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from ffsm_gym.metrics import tracking_metrics
 from ffsm_lab.registry import CASES, make_policy
 from ffsm_lab.rollout import EpisodeResult, run_episodes
 
@@ -81,11 +82,17 @@ class TransientOracle:
 
 
 def windows(result: EpisodeResult, until: float) -> tuple[float, float]:
-    """The mean over the kept episodes of the summed IAE [rad s] over ``[0, until]`` and ``[until, end]``."""
+    """The mean over the kept episodes of the summed IAE [rad s] over ``[0, until]`` and ``[until, end]``.
+
+    :func:`ffsm_gym.metrics.tracking_metrics` (trapezoids over the true error); the second is zero when
+    the episode ends by ``until``.
+    """
     parts = []
     for tr in result.trajectories.values():
-        t, e = tr.t, np.abs(tr.error)
-        parts.append([np.trapezoid(e[m], t[m], axis=0).sum() for m in (t <= until, t >= until)])
+        end = float(tr.t[-1])
+        first = tracking_metrics(tr.t, tr.error, window=(0.0, min(until, end))).iae.sum()
+        rest = tracking_metrics(tr.t, tr.error, window=(until, end)).iae.sum() if until < end else 0.0
+        parts.append([first, rest])
     first, rest = np.mean(parts, axis=0)
     return float(first), float(rest)
 
