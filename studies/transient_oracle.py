@@ -15,7 +15,7 @@ for TD-LnSMC, the tuned gains and each oracle. The residual agents' residual is 
 IAE lies").
 
 Usage: ``python studies/transient_oracle.py [--episodes 50] [--until 0.5] [--limits 50 150 1000]
-[--periods 10 1] [--duration 20]``.
+[--periods 10 1] [--duration 20] [--policies residual-ppo ...]``.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ffsm_gym.metrics import tracking_metrics
-from ffsm_lab.registry import CASES, make_policy
+from ffsm_lab.registry import CASES, get_policy, make_policy
 from ffsm_lab.rollout import EpisodeResult, run_episodes
 
 
@@ -102,8 +102,18 @@ def _torque_tv(result: EpisodeResult) -> float:
 
 
 def run(episodes: int, until: float, limits: Sequence[float], periods: Sequence[int],
-        duration: float | None = None) -> list[tuple[str, float, float, float]]:
-    """Rows ``(label, IAE before until, IAE after, torque TV / TD-LnSMC's)``: TD-LnSMC, tuned, oracles."""
+        duration: float | None = None, policies: Sequence[str] = ()) -> list[tuple[str, float, float, float]]:
+    """Rows ``(label, IAE before until, IAE after, torque TV / TD-LnSMC's)``.
+
+    TD-LnSMC, the tuned gains, each named policy of ``policies`` (e.g. ``"residual-ppo"``, its
+    shipped model; :func:`ffsm_lab.registry.policies`), then the oracles.
+
+    Raises:
+        ValueError: naming an unknown policy (before any episode runs).
+        FileNotFoundError: if a learned policy's model is missing.
+    """
+    for name in policies:
+        get_policy(name)
     case = CASES["randomized"]
     env_kwargs = case.env_kwargs(**({} if duration is None else {"duration": duration}))
     keep = tuple(range(episodes))
@@ -114,6 +124,7 @@ def run(episodes: int, until: float, limits: Sequence[float], periods: Sequence[
 
     reference = go(lambda env: make_policy("tdlnsmc", env, "paper-high"))
     results = [("tdlnsmc", reference), ("tdlnsmc-tuned", go(lambda env: make_policy("tdlnsmc-tuned", env)))]
+    results += [(name, go(lambda env, name=name: make_policy(name, env, "paper-high"))) for name in policies]
     for limit in limits:
         for period in periods:
             results.append((f"oracle {limit:g} N m, held {period} ms",
@@ -132,13 +143,20 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--periods", type=int, nargs="+", default=[10, 1],
                         help="[physics steps of 1 ms] hold periods")
     parser.add_argument("--duration", type=float, default=None, help="[s] episode length (default 20)")
+    parser.add_argument("--policies", nargs="*", default=[], metavar="POLICY",
+                        help="more policies to list beside TD-LnSMC and the tuned gains "
+                             "(evaluate.py --policy names, e.g. residual-ppo)")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be at least 1, got {args.episodes}")
     print(f"summed IAE [rad s] over {args.episodes} randomized episodes; "
           f"the oracle acts for t < {args.until:g} s")
     print(f"{'policy':32s} {'IAE t<until':>12s} {'IAE after':>10s} {'torque TV / TD-LnSMC':>21s}")
-    for label, first, rest, tv in run(args.episodes, args.until, args.limits, args.periods, args.duration):
+    try:
+        rows = run(args.episodes, args.until, args.limits, args.periods, args.duration, args.policies)
+    except (ValueError, FileNotFoundError) as error:
+        parser.error(str(error))
+    for label, first, rest, tv in rows:
         print(f"{label:32s} {first:12.4f} {rest:10.4f} {tv:21.3f}")
 
 

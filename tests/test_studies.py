@@ -57,3 +57,11 @@ def test_the_cli_refuses_no_episodes(capsys):
     with pytest.raises(SystemExit):
         oracle.main(["--episodes", "0"])
     assert "--episodes must be at least 1, got 0" in capsys.readouterr().err
+
+
+def test_a_named_policy_is_listed_and_an_unknown_one_refused_by_name(capsys):
+    rows = oracle.run(episodes=1, until=0.2, limits=[], periods=[], duration=0.3, policies=["lnsmc"])
+    assert [r[0] for r in rows] == ["tdlnsmc", "tdlnsmc-tuned", "lnsmc"]
+    with pytest.raises(SystemExit):
+        oracle.main(["--episodes", "1", "--policies", "no-such-policy"])
+    assert "no-such-policy" in capsys.readouterr().err
