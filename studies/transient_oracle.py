@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from ffsm_gym.metrics import tracking_metrics
+from ffsm_lab.records import mean_ratio
 from ffsm_lab.registry import CASES, get_policy, make_policy
 from ffsm_lab.rollout import EpisodeResult, run_episodes
 
@@ -97,10 +98,6 @@ def windows(result: EpisodeResult, until: float) -> tuple[float, float]:
     return float(first), float(rest)
 
 
-def _torque_tv(result: EpisodeResult) -> float:
-    return float(np.mean([r.value for r in result.rows if r.metric == "torque_tv"]))
-
-
 def run(episodes: int, until: float, limits: Sequence[float], periods: Sequence[int],
         duration: float | None = None, policies: Sequence[str] = ()) -> list[tuple[str, float, float, float]]:
     """Rows ``(label, IAE before until, IAE after, torque TV / TD-LnSMC's)``.
@@ -129,8 +126,8 @@ def run(episodes: int, until: float, limits: Sequence[float], periods: Sequence[
         for period in periods:
             results.append((f"oracle {limit:g} N m, held {period} ms",
                             go(lambda env, lim=limit, per=period: TransientOracle(env, until, lim, per))))
-    tv = _torque_tv(reference)
-    return [(label, *windows(result, until), _torque_tv(result) / tv) for label, result in results]
+    return [(label, *windows(result, until), mean_ratio(result.rows, reference.rows, "torque_tv"))
+            for label, result in results]
 
 
 def main(argv: Sequence[str] | None = None) -> None:
