@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
-from baselines.registry import CONTROLLERS, TUNED_BASE
+from agents.env import RESIDUAL_IDS
 
 
 @dataclass(frozen=True)
@@ -69,8 +69,8 @@ LEARNED: Final[dict[str, LearnedPolicySpec]] = {s.name: s for s in (
                       env_id="FFSMResidualTDE-v0",
                       deployment={"noise_gate": 0.015, "noise_floor": 0.001}),
     # Whether learning adds anything to tuning the gains (docs/residual_agent.md, "A residual on the
-    # tuned gains"); its env id exists once the tuned preset is committed.
+    # tuned gains"); listed when its env id is registered (once the tuned preset is committed).
     *([LearnedPolicySpec("residual-ppo-tuned", "residual PPO on tuned", "residual_ppo_tuned",
                          "PPO residual on TD-LnSMC with the tuned gains (tdlnsmc-tuned)",
-                         env_id="FFSMResidualTuned-v0")] if TUNED_BASE in CONTROLLERS else []),
+                         env_id="FFSMResidualTuned-v0")] if "FFSMResidualTuned-v0" in RESIDUAL_IDS else []),
 )}
