@@ -75,6 +75,7 @@ class _Memory:
     noise_total: np.ndarray
     noise_count: np.ndarray  #: ``(B,)``: how many (``noise_gate``)
     gate: np.ndarray  #: ``(B,)``: the factor on the residual over the current period (``noise_gate``)
+    residual_torque: np.ndarray  #: the residual part of this physics step's command (normalized)
 
     @classmethod
     def zeros(cls, b: int, n: int, actions: int) -> _Memory:
@@ -83,7 +84,7 @@ class _Memory:
 
         return cls(z(), np.zeros((b, actions)), np.zeros((b, actions)), z(), z(), z(), np.zeros(b, bool), z(),
                    z(), np.zeros(b), z(), z(), z(), z(), z(), np.zeros(b, bool), z(), z(),
-                   np.zeros((b, 3 * n)), np.zeros(b), np.zeros(b), np.zeros(b), np.ones(b))
+                   np.zeros((b, 3 * n)), np.zeros(b), np.zeros(b), np.zeros(b), np.ones(b), z())
 
     def mean(self) -> np.ndarray:
         """The mean raw estimate of the current period [N m] (zero before its first sample)."""
@@ -100,7 +101,9 @@ class PeriodResult:
     truncated: np.ndarray  #: reached the time limit during the period ``(B,)``
     terms: dict[str, np.ndarray]  #: the reward terms ``(B,)`` each
     base_torque: np.ndarray  #: the base controller's last torque command [N m] ``(B, n)``
-    residual_torque: np.ndarray  #: the residual torque held over the period [N m] ``(B, n)``
+    #: the residual torque of the period's last physics step [N m] ``(B, n)`` (held over the period in
+    #: torque space without a gain action)
+    residual_torque: np.ndarray
 
 
 class ResidualCore:
@@ -122,6 +125,8 @@ class ResidualCore:
         self.torque_limit = np.asarray(torque_limit, dtype=np.float64)
         #: normalized torque per unit of agent action, ``residual_limit / torque_limit`` ``(n,)``
         self.residual_scale = config.residual_limit / self.torque_limit
+        #: [rad/s^2] the residual acceleration per unit of agent action ``(n,)`` (acceleration space)
+        self.accel_limit = np.array(as_vector("accel_limit", config.accel_limit, self.n))
         #: length of the agent action
         self.actions = config.action_size(self.n)
         self._inv_sq = 1.0 / np.array(as_vector("sq_scale", config.sq_scale, self.n)) ** 2
@@ -233,14 +238,21 @@ class ResidualCore:
         mem = self.memory
         n = self.n
         gate = mem.gate[:, None]
-        total = mem.base + gate * mem.residual[:, :n] * self.residual_scale
+        if self.config.residual_space == "acceleration":  # M(q) accel_limit b, at this step's q
+            residual, accel = np.zeros_like(mem.base), gate * mem.residual[:, :n] * self.accel_limit
+        else:
+            residual, accel = gate * mem.residual[:, :n] * self.residual_scale, None
         if self.actions > n:  # extra reaching gain on S, through the nominal mass matrix
             c = gate * mem.residual[:, n:]
             g = np.where(c >= 0.0, self.config.gain_limit * c, c)
+            gain = -g * self.controller.k_reach * mem.surface
+            accel = gain if accel is None else accel + gain
+        if accel is not None:
             coupling, inertia = self._tiles(mem.q.shape[0])
-            accel = -g * self.controller.k_reach * mem.surface
-            total = total + np.einsum("bjk,bk->bj", mass_matrix(coupling, inertia, mem.q),
-                                      accel) / self.torque_limit
+            residual = residual + np.einsum("bjk,bk->bj", mass_matrix(coupling, inertia, mem.q),
+                                            accel) / self.torque_limit
+        mem.residual_torque[:] = residual
+        total = mem.base + residual
         mem.command[:], mem.valid[:] = total, True
         self.controller.applied(total)
         return total
@@ -303,7 +315,7 @@ class ResidualCore:
                  REWARD_TERMS[4]: -cfg.w_variation * variation / cfg.period}
         reward = sum(terms.values())
         return PeriodResult(last_obs, reward, terminated, truncated, terms, base_tau,
-                            mem.gate[:, None] * a[:, :self.n] * self.residual_scale * self.torque_limit)
+                            mem.residual_torque * self.torque_limit)
 
     def _vary(self, info: dict[str, Any], finished: np.ndarray, variation: np.ndarray) -> None:
         """Add this step's torque change to ``variation`` and remember the torques.

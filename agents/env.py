@@ -36,10 +36,11 @@ RESIDUAL_IDS: Final = {"FFSMResidual-v0": "tdlnsmc", "FFSMResidualTDE-v0": "tdln
 class ResidualTrackEnv(gym.Wrapper):
     """``FFSMTrack-v0`` seen by a residual agent: the base controller inside, one agent step per ``period``.
 
-    Action ``Box(-1, 1, (n,))``: the residual torque ``residual_limit * a`` [N m], held for
-    ``period`` physics steps and added to the base controller's. Observation and reward: see
-    :mod:`agents.interface`. ``info`` carries the last physics step's info plus ``tau_base`` and
-    ``tau_residual`` (N m) and the reward terms. An episode is ``duration / (period dt)`` agent steps.
+    Action ``Box(-1, 1, (n,))``: the residual torque ``residual_limit * a`` [N m] (or, in acceleration
+    space, ``M(q) accel_limit a``), held for ``period`` physics steps and added to the base controller's.
+    Observation and reward: see :mod:`agents.interface`. ``info`` carries the last physics step's info
+    plus ``tau_base`` and ``tau_residual`` (N m; the last step's) and the reward terms. An episode is
+    ``duration / (period dt)`` agent steps.
 
     Args:
         env: an ``FFSMTrack-v0`` env (``gymnasium.make`` or the class).

@@ -3,7 +3,11 @@ r"""The residual agent's interface to the plant: its settings, its observation a
 A sliding-mode controller (``base``, TD-LnSMC by default) runs at every 1 ms physics step; the agent
 acts every ``period`` steps. Its action ``a = [b, c]`` (each in ``[-1, 1]^n``) sets, for the period,
 
-- a held residual torque ``residual_limit * b`` [N m], and
+- a held residual torque ``residual_limit * b`` [N m], or, with ``residual_space = "acceleration"``
+  (a **choice**: the issue's "residual expressed through the nominal mass matrix"), a held residual
+  acceleration ``accel_limit * b`` [rad/s^2] applied at every physics step as the torque
+  ``M(q) accel_limit b`` (the nominal mass matrix at the measured ``q`` of that step), so that "more
+  gain on ``S``" is a linear map of the observation; and
 - with ``gain_limit > 0``, extra gain on the base controller's sliding variable: at every physics step
   the residual adds ``-M(q) (g * k_reach * S)`` (the nominal mass matrix at the measured ``q``, the
   base's reaching gain ``k_reach`` and its sliding variable ``S`` of that step), with
@@ -126,6 +130,8 @@ from ffsm_gym.checks import check_nonnegative, check_positive
 #: The agent observation's fields, in order (widths: ``n`` each, the last two ``n - 1``).
 OBSERVATION_FIELDS: Final = ("e", "edot", "S", "tau_base", "a_prev", "e_prev", "d", "d_prev", "qr_ddot",
                              "cos_q", "sin_q")
+#: The values of :attr:`ResidualConfig.residual_space`: what the action ``b`` is a residual of.
+RESIDUAL_SPACES: Final = ("torque", "acceleration")
 #: The :class:`ResidualConfig` fields a trained model may take other values of at deployment
 #: (:meth:`ResidualConfig.deployed`): the noise gate's, which do not act on a noise-free plant.
 DEPLOYMENT_FIELDS: Final = ("noise_gate", "noise_floor")
@@ -136,7 +142,12 @@ class ResidualConfig:
     """Settings of the residual agent's interface to the plant (not of the learning algorithm)."""
 
     period: int = 10  #: [physics steps] the agent acts every ``period * dt`` (10 ms at 1 ms)
-    residual_limit: float = 50.0  #: [N m] residual torque at action +/-1, every joint
+    residual_limit: float = 50.0  #: [N m] residual torque at action +/-1, every joint (torque space)
+    #: **choice**: ``"torque"`` (the residual is ``residual_limit * b``) or ``"acceleration"`` (it is
+    #: ``M(q) accel_limit b``; ``residual_limit`` is then unused)
+    residual_space: str = "torque"
+    #: [rad/s^2] residual acceleration at action +/-1, per joint (a float: every joint; acceleration space)
+    accel_limit: float | tuple[float, ...] = 1.0
     #: [-] the most extra reaching gain on ``S``, as a multiple of the base's (0: no gain action)
     gain_limit: float = 0.0
     base: str = "tdlnsmc"  #: the controller underneath (a name of :data:`baselines.CONTROLLERS`)
@@ -181,9 +192,12 @@ class ResidualConfig:
         preset = self.gains_preset
         if preset is not None and (not isinstance(preset, str) or not preset):
             raise ValueError(f"gains_preset must be a preset name or None, got {self.gains_preset!r}")
+        if self.residual_space not in RESIDUAL_SPACES:
+            raise ValueError(f"residual_space must be one of {list(RESIDUAL_SPACES)}, "
+                             f"got {self.residual_space!r}")
         for name in ("residual_limit", "error_scale", "rate_scale", "surface_scale", "estimate_scale"):
             object.__setattr__(self, name, check_positive(name, getattr(self, name)))
-        for name in ("sq_scale", "abs_scale"):
+        for name in ("sq_scale", "abs_scale", "accel_limit"):
             value = getattr(self, name)
             if isinstance(value, list | tuple):
                 value = tuple(check_positive(f"{name}[{i}]", v) for i, v in enumerate(value))

@@ -24,6 +24,7 @@ from agents.policy import ResidualPolicy  # noqa: E402
 from agents.training import TrainSettings, load_hyperparams, train  # noqa: E402
 from agents.vec_env import ResidualVecEnv  # noqa: E402
 from baselines import make_controller  # noqa: E402
+from ffsm_gym.params import IDEAL_PLANT  # noqa: E402
 
 DURATION = 0.3  # s: 300 physics steps, 30 agent steps
 TINY_HP = ("FFSMResidual-v0:\n  n_envs: 2\n  n_timesteps: {steps}\n  policy: MlpPolicy\n  n_steps: 64\n"
@@ -116,6 +117,52 @@ def test_the_gain_action_adds_reaching_gain_through_the_mass_matrix():
     expected = (env.unwrapped.nominal_model.mass_matrix(q)
                 @ (-g * core.controller.k_reach * core.memory.surface[0]))
     np.testing.assert_allclose((total - core.memory.base[0]) * 500.0, expected, rtol=1e-6, atol=1e-9)
+
+
+def test_the_acceleration_residual_adds_its_acceleration_on_the_ideal_plant():
+    """An acceleration residual on the ideal plant adds ``dt accel_limit b`` to the rates in one step.
+
+    ``residual_space="acceleration"`` commands ``M(q) accel_limit b``; on a plant equal to the nominal
+    model an Euler step is ``qdot' = qdot + dt M^-1 tau``, so the rates move by exactly that, whatever
+    ``q`` (a torque residual would not). No saturation: the start saturates 500 N m.
+    """
+    config = ResidualConfig(residual_space="acceleration", accel_limit=2.0, period=1)
+    b = np.array([0.5, -0.25, 1.0])
+    rates = []
+    for action in (np.zeros(3), b):
+        env = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION, disturbance=None,
+                                        unknown_dynamics=IDEAL_PLANT, torque_limit=1e6), config)
+        env.reset(seed=1)
+        for _ in range(20):  # the same 20 ms of TD-LnSMC alone: away from the start's angles and rest
+            env.step(np.zeros(3))
+        _, _, _, _, info = env.step(action)
+        rates.append(info["qdot"])
+    assert not info["saturated"].any()
+    np.testing.assert_allclose(rates[1] - rates[0], 1e-3 * 2.0 * b, rtol=1e-6, atol=0)
+
+
+def test_the_acceleration_residual_follows_the_mass_matrix_at_every_step():
+    """The held action's torque is ``M(q_k) accel_limit b`` at each physics step's measured ``q_k``."""
+    config = ResidualConfig(residual_space="acceleration", accel_limit=(3.0, 3.0, 30.0))
+    limit = np.array([3.0, 3.0, 30.0])
+    env = gym.make("FFSMTrack-v0")
+    core = ResidualCore(make_controller("tdlnsmc", env), config, np.full(3, 500.0))
+    obs, _ = env.reset(seed=0)
+    b = np.array([-0.4, 0.7, 0.2])
+    core.begin(obs[None], np.ones(1, bool))
+    core.decide(obs[None], b[None])
+    model = env.unwrapped.nominal_model
+    for k in range(2):
+        if k:  # a later step of the same period, at other angles
+            obs = obs.copy()
+            obs[1:3] += (0.6, -0.9)
+            core.begin(obs[None], np.zeros(1, bool))
+        total = core.command()[0]
+        expected = model.mass_matrix(obs[:3].astype(float)) @ (limit * b)
+        np.testing.assert_allclose((total - core.memory.base[0]) * 500.0, expected, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(core.memory.residual_torque[0] * 500.0, expected, rtol=1e-9, atol=1e-9)
+    first = model.mass_matrix(env.reset(seed=0)[0][:3].astype(float)) @ (limit * b)
+    assert np.abs(expected - first).max() > 1.0  # [N m]: the two steps' torques differ
 
 
 class Plant:
@@ -693,6 +740,11 @@ def test_a_model_of_another_interface_version_is_refused_by_name(tiny_run, tmp_p
         (lambda: ResidualConfig(residual_limit=-1.0), "residual_limit"),
         (lambda: ResidualConfig(w_sq=-1.0), "w_sq"),
         (lambda: ResidualConfig(gain_limit=-1.0), "gain_limit"),
+        (lambda: ResidualConfig(residual_space="force"), "residual_space.*'force'"),
+        (lambda: ResidualConfig(accel_limit=0.0), "accel_limit"),
+        (lambda: ResidualConfig(accel_limit=(1.0, -2.0, 3.0)), r"accel_limit\[1\]"),
+        (lambda: ResidualTrackEnv(gym.make("FFSMTrack-v0"), ResidualConfig(accel_limit=(1.0, 2.0))),
+         "accel_limit"),
         (lambda: ResidualConfig(gains_preset=""), "gains_preset"),
         (lambda: ResidualTrackEnv(gym.make("FFSMTrack-v0"), ResidualConfig(gains_preset="paper-mid")),
          "paper-mid"),
