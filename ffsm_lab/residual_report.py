@@ -32,7 +32,8 @@ import numpy as np
 
 from ffsm_gym.files import atomic_directory, atomic_file
 from ffsm_gym.params import Disturbance
-from ffsm_gym.randomization import HELD_OUT_SEED
+from ffsm_gym.randomization import HELD_OUT_SEED, Randomization
+from ffsm_gym.scenarios import Scenario, SinusoidalReference
 from ffsm_lab.backends import Backend, run_units
 from ffsm_lab.evaluate import Evaluation, evaluate_policy
 from ffsm_lab.peers_report import Peer, peers
@@ -56,8 +57,17 @@ def _with_phases(name: str, label: str, base: BaseCase) -> EvalCase:
                     env_items=tuple(base.env_kwargs().items()), default_seed=HELD_OUT_SEED)
 
 
+_UNSEEN_OFFSET: Final = (math.pi / 6, math.pi / 3, -math.pi / 6)
+#: A reference no agent is trained on (**choice**; training sees the paper's time-varying and constant
+#: ones): other offsets, amplitudes, frequencies and phases, from rest at its offsets as the
+#: time-varying case starts at its own, so ``q0`` and ``q2`` start 0.43 rad away from it.
+UNSEEN_REFERENCE: Final = Scenario(
+    "unseen-sine", SinusoidalReference(_UNSEEN_OFFSET, (0.5, 0.6, 0.6), (1.2, 1.5, 1.0),
+                                       (math.pi / 3, 0.0, math.pi / 4)), q0=_UNSEEN_OFFSET)
+
 #: Cases outside the training distribution (payload, disturbances beyond its ranges): each once at the
-#: paper's disturbance phases (one episode, as the paper's case), and over drawn phases.
+#: paper's disturbance phases (one episode, as the paper's case), and over drawn phases; and a
+#: reference none was trained on, under the training distribution's disturbance and mismatch.
 OOD_CASES: Final = {c.name: c for c in (
     EvalCase("payload", "time-varying, table 2 gains, the Table 1 target grasped (unknown to every policy)",
              env_items=(("payload", True),)),
@@ -71,11 +81,16 @@ OOD_CASES: Final = {c.name: c for c in (
                  BaseCase(amplitude=40.0)),
     _with_phases("disturbance-25rad/s-phases", "time-varying, table 2 gains, disturbance 15 N m at 25 rad/s",
                  BaseCase(frequency=25.0)),
+    EvalCase("reference-unseen", "a reference no agent was trained on (offsets pi/6, pi/3, -pi/6 rad, "
+             "amplitudes 0.5-0.6 rad at 1.0-1.5 rad/s), table 2 gains, disturbance and model mismatch drawn "
+             "per episode as in training (held-out seeds from 900000)",
+             env_items=(("scenario", UNSEEN_REFERENCE), ("randomization", Randomization())),
+             default_seed=HELD_OUT_SEED),
 )}
 #: The cases and their episode counts.
 EPISODES: Final = {"time-varying": 1, "constant": 1, "randomized": 50, "noise-0.01": 10, "noise-0.05": 10,
                    "payload": 1, "disturbance-40Nm": 1, "disturbance-25rad/s": 1, "payload-phases": 20,
-                   "disturbance-40Nm-phases": 20, "disturbance-25rad/s-phases": 20}
+                   "disturbance-40Nm-phases": 20, "disturbance-25rad/s-phases": 20, "reference-unseen": 20}
 #: The three cases of the goals against TD-LnSMC.
 GOAL_CASES: Final = ("time-varying", "constant", "randomized")
 HEADLINE: Final = ("IAE", "IATE")

@@ -391,3 +391,36 @@ def test_each_out_of_distribution_case_is_also_evaluated_over_drawn_phases(name)
         assert all(0.0 <= p < 2 * np.pi for p in disturbance.phase)
         phases.append(disturbance.phase)
     assert phases[0] != phases[1] != paper.phase
+
+
+def test_the_unseen_reference_case_is_a_reference_no_shipped_agent_was_trained_on():
+    """``reference-unseen``: the training distribution's plants and disturbances, another reference.
+
+    Each shipped model's ``config.json`` names the scenarios it was trained on; the case's reference and
+    start state must be none of them, and its episodes draw the mismatch and the disturbance (from the
+    held-out seeds) as the randomized case does.
+    """
+    from pathlib import Path
+
+    import gymnasium as gym
+
+    import ffsm_gym  # noqa: F401
+    from ffsm_gym.scenarios import get_scenario
+
+    case = rr.OOD_CASES["reference-unseen"]
+    assert case.default_seed == 900000 and rr.EPISODES[case.name] == 20
+    env = gym.make("FFSMTrack-v0", **case.env_kwargs()).unwrapped
+    assert env.scenario == rr.UNSEEN_REFERENCE
+    models = sorted((Path(__file__).parents[1] / "agents" / "models").glob("*/config.json"))
+    assert len(models) >= 3
+    for path in models:
+        for name in json.loads(path.read_text())["env_kwargs"]["scenarios"]:
+            trained = get_scenario(name)
+            assert trained.reference != env.scenario.reference and trained.q0 != env.scenario.q0, path
+    randomized = gym.make("FFSMTrack-v0", **rr.case("randomized").env_kwargs()).unwrapped
+    for seed in (900000, 900001):
+        env.reset(seed=seed)
+        randomized.reset(seed=seed)
+        assert env.episode_conditions == randomized.episode_conditions  # the same draw from the same seed
+    env.reset(seed=900002)
+    assert env.episode_conditions != randomized.episode_conditions
