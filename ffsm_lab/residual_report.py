@@ -57,13 +57,30 @@ def _with_phases(name: str, label: str, base: BaseCase) -> EvalCase:
                     env_items=tuple(base.env_kwargs().items()), default_seed=HELD_OUT_SEED)
 
 
-_UNSEEN_OFFSET: Final = (math.pi / 6, math.pi / 3, -math.pi / 6)
-#: A reference no agent is trained on (**choice**; training sees the paper's time-varying and constant
-#: ones): other offsets, amplitudes, frequencies and phases, from rest at its offsets as the
-#: time-varying case starts at its own, so ``q0`` and ``q2`` start 0.43 rad away from it.
-UNSEEN_REFERENCE: Final = Scenario(
-    "unseen-sine", SinusoidalReference(_UNSEEN_OFFSET, (0.5, 0.6, 0.6), (1.2, 1.5, 1.0),
-                                       (math.pi / 3, 0.0, math.pi / 4)), q0=_UNSEEN_OFFSET)
+def _sine(name: str, offset: tuple[float, ...], amplitude: tuple[float, ...], frequency: tuple[float, ...],
+          phase: tuple[float, ...]) -> Scenario:
+    """A sinusoidal reference [rad, rad/s, rad], from rest at its offsets (as the time-varying case)."""
+    return Scenario(name, SinusoidalReference(offset, amplitude, frequency, phase), q0=offset)
+
+
+#: References no agent is trained on (**choice**; training sees the paper's time-varying and constant
+#: ones), case name -> scenario: other offsets, amplitudes, frequencies and phases, each from rest at
+#: its offsets. The first starts ``q0`` and ``q2`` 0.43 rad off, the second ``q1`` 0.9 rad off.
+UNSEEN_REFERENCES: Final = {
+    "reference-unseen": _sine("unseen-sine", (math.pi / 6, math.pi / 3, -math.pi / 6), (0.5, 0.6, 0.6),
+                              (1.2, 1.5, 1.0), (math.pi / 3, 0.0, math.pi / 4)),
+    "reference-unseen-2": _sine("unseen-sine-2", (math.pi / 3, 0.0, math.pi / 4), (0.3, 0.9, 0.4),
+                                (0.5, 0.6, 2.0), (0.0, math.pi / 2, math.pi)),
+}
+
+
+def _reference_label(scenario: Scenario) -> str:
+    ref = scenario.reference
+    terms = ", ".join(f"{c:.3g} + {a:.3g} sin({w:.3g} t + {p:.3g})" for c, a, w, p in
+                      zip(ref.offset, ref.amplitude, ref.frequency, ref.phase, strict=True))
+    return (f"a reference no agent was trained on ([{terms}] rad), table 2 gains, disturbance and model "
+            "mismatch drawn per episode as in training (held-out seeds from 900000)")
+
 
 #: Cases outside the training distribution (payload, disturbances beyond its ranges): each once at the
 #: paper's disturbance phases (one episode, as the paper's case), and over drawn phases; and a
@@ -81,16 +98,15 @@ OOD_CASES: Final = {c.name: c for c in (
                  BaseCase(amplitude=40.0)),
     _with_phases("disturbance-25rad/s-phases", "time-varying, table 2 gains, disturbance 15 N m at 25 rad/s",
                  BaseCase(frequency=25.0)),
-    EvalCase("reference-unseen", "a reference no agent was trained on (offsets pi/6, pi/3, -pi/6 rad, "
-             "amplitudes 0.5-0.6 rad at 1.0-1.5 rad/s), table 2 gains, disturbance and model mismatch drawn "
-             "per episode as in training (held-out seeds from 900000)",
-             env_items=(("scenario", UNSEEN_REFERENCE), ("randomization", Randomization())),
-             default_seed=HELD_OUT_SEED),
+    *(EvalCase(name, _reference_label(scenario), env_items=(("scenario", scenario), ("randomization",
+                                                                                    Randomization())),
+               default_seed=HELD_OUT_SEED) for name, scenario in UNSEEN_REFERENCES.items()),
 )}
 #: The cases and their episode counts.
 EPISODES: Final = {"time-varying": 1, "constant": 1, "randomized": 50, "noise-0.01": 10, "noise-0.05": 10,
                    "payload": 1, "disturbance-40Nm": 1, "disturbance-25rad/s": 1, "payload-phases": 20,
-                   "disturbance-40Nm-phases": 20, "disturbance-25rad/s-phases": 20, "reference-unseen": 20}
+                   "disturbance-40Nm-phases": 20, "disturbance-25rad/s-phases": 20,
+                   **{name: 20 for name in UNSEEN_REFERENCES}}
 #: The three cases of the goals against TD-LnSMC.
 GOAL_CASES: Final = ("time-varying", "constant", "randomized")
 HEADLINE: Final = ("IAE", "IATE")

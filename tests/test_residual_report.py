@@ -393,8 +393,9 @@ def test_each_out_of_distribution_case_is_also_evaluated_over_drawn_phases(name)
     assert phases[0] != phases[1] != paper.phase
 
 
-def test_the_unseen_reference_case_is_a_reference_no_shipped_agent_was_trained_on():
-    """``reference-unseen``: the training distribution's plants and disturbances, another reference.
+@pytest.mark.parametrize("name", ["reference-unseen", "reference-unseen-2"])
+def test_each_unseen_reference_case_is_a_reference_no_shipped_agent_was_trained_on(name):
+    """``reference-unseen*``: the training distribution's plants and disturbances, another reference.
 
     Each shipped model's ``config.json`` names the scenarios it was trained on; the case's reference and
     start state must be none of them, and its episodes draw the mismatch and the disturbance (from the
@@ -407,10 +408,10 @@ def test_the_unseen_reference_case_is_a_reference_no_shipped_agent_was_trained_o
     import ffsm_gym  # noqa: F401
     from ffsm_gym.scenarios import get_scenario
 
-    case = rr.OOD_CASES["reference-unseen"]
+    case = rr.OOD_CASES[name]
     assert case.default_seed == 900000 and rr.EPISODES[case.name] == 20
     env = gym.make("FFSMTrack-v0", **case.env_kwargs()).unwrapped
-    assert env.scenario == rr.UNSEEN_REFERENCE
+    assert env.scenario == rr.UNSEEN_REFERENCES[name]
     models = sorted((Path(__file__).parents[1] / "agents" / "models").glob("*/config.json"))
     assert len(models) >= 3
     for path in models:
