@@ -75,6 +75,7 @@ UNSEEN_REFERENCES: Final = {
 
 
 def _reference_label(scenario: Scenario) -> str:
+    """The case label of an unseen reference, its terms printed from the scenario (radians)."""
     ref = scenario.reference
     terms = ", ".join(f"{c:.3g} + {a:.3g} sin({w:.3g} t + {p:.3g})" for c, a, w, p in
                       zip(ref.offset, ref.amplitude, ref.frequency, ref.phase, strict=True))
@@ -83,8 +84,8 @@ def _reference_label(scenario: Scenario) -> str:
 
 
 #: Cases outside the training distribution (payload, disturbances beyond its ranges): each once at the
-#: paper's disturbance phases (one episode, as the paper's case), and over drawn phases; and a
-#: reference none was trained on, under the training distribution's disturbance and mismatch.
+#: paper's disturbance phases (one episode, as the paper's case), and over drawn phases; and the
+#: :data:`UNSEEN_REFERENCES`, under the training distribution's disturbance and mismatch.
 OOD_CASES: Final = {c.name: c for c in (
     EvalCase("payload", "time-varying, table 2 gains, the Table 1 target grasped (unknown to every policy)",
              env_items=(("payload", True),)),
