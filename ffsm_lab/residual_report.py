@@ -32,7 +32,7 @@ import numpy as np
 
 from ffsm_gym.files import atomic_directory, atomic_file
 from ffsm_gym.params import Disturbance
-from ffsm_gym.randomization import HELD_OUT_SEED, Randomization
+from ffsm_gym.randomization import HELD_OUT_SEED
 from ffsm_gym.scenarios import Scenario, SinusoidalReference
 from ffsm_lab.backends import Backend, run_units
 from ffsm_lab.evaluate import Evaluation, evaluate_policy
@@ -99,9 +99,11 @@ OOD_CASES: Final = {c.name: c for c in (
                  BaseCase(amplitude=40.0)),
     _with_phases("disturbance-25rad/s-phases", "time-varying, table 2 gains, disturbance 15 N m at 25 rad/s",
                  BaseCase(frequency=25.0)),
-    *(EvalCase(name, _reference_label(scenario), env_items=(("scenario", scenario), ("randomization",
-                                                                                    Randomization())),
-               default_seed=HELD_OUT_SEED) for name, scenario in UNSEEN_REFERENCES.items()),
+    # the randomized case's plants, disturbances and held-out seeds, on another reference
+    *(EvalCase(name, _reference_label(scenario),
+               env_items=(("scenario", scenario), *CASES["randomized"].env_items),
+               default_seed=CASES["randomized"].default_seed)
+      for name, scenario in UNSEEN_REFERENCES.items()),
 )}
 #: The cases and their episode counts.
 EPISODES: Final = {"time-varying": 1, "constant": 1, "randomized": 50, "noise-0.01": 10, "noise-0.05": 10,

@@ -415,8 +415,8 @@ def test_each_unseen_reference_case_is_a_reference_no_shipped_agent_was_trained_
     models = sorted((Path(__file__).parents[1] / "agents" / "models").glob("*/config.json"))
     assert len(models) >= 3
     for path in models:
-        for name in json.loads(path.read_text())["env_kwargs"]["scenarios"]:
-            trained = get_scenario(name)
+        for trained_name in json.loads(path.read_text())["env_kwargs"]["scenarios"]:
+            trained = get_scenario(trained_name)
             assert trained.reference != env.scenario.reference and trained.q0 != env.scenario.q0, path
     randomized = gym.make("FFSMTrack-v0", **rr.case("randomized").env_kwargs()).unwrapped
     for seed in (900000, 900001):
