@@ -25,7 +25,7 @@ from baselines.registry import TUNED_BASE
 from ffsm_gym.checks import as_vector, check_at_most, check_nonnegative
 from ffsm_gym.env import FFSMTrackEnv
 from ffsm_gym.params import MAX_REPORTED
-from ffsm_gym.randomization import Randomization
+from ffsm_gym.randomization import Randomization, scenario_kwargs
 
 #: The registered residual-agent ids and the controller under each residual (``FFSMResidualTuned-v0``,
 #: on TD-LnSMC with the tuned gains, exists once the tuned preset is committed, as that controller).
@@ -190,7 +190,9 @@ def residual_setup(base: str = "tdlnsmc", randomize: bool = True,
     Args:
         base: the controller under the residual (``"tdlnsmc"``, ``"tdlnsmc-tde"``, ...).
         randomize: draw the disturbance and the model mismatch per episode (``Randomization()``).
-        scenarios: the reference scenarios trained on (each sub-env, or each episode, runs one).
+        scenarios: the reference scenarios trained on (each sub-env, or each episode, runs one): the
+            paper's, or ``"random-reference"`` (:data:`~ffsm_gym.randomization.RANDOM_REFERENCE`, a
+            reference and start drawn per episode). A name given twice gets twice the share.
         noise_std: measurement noise std [rad, rad/s], or several levels (:func:`noise_levels`).
         **interface: further fields of :class:`ResidualConfig`.
 
@@ -203,6 +205,11 @@ def residual_setup(base: str = "tdlnsmc", randomize: bool = True,
     """
     if isinstance(scenarios, str):
         scenarios = (scenarios,)
+    for i, name in enumerate(scenarios):
+        try:
+            scenario_kwargs(name)
+        except ValueError as exc:
+            raise ValueError(f"scenarios[{i}]: {exc}") from None
     known = {f.name for f in dataclasses.fields(ResidualConfig)}
     unknown = sorted(set(interface) - known)
     if unknown:
@@ -228,6 +235,6 @@ def make_residual_env(base: str = "tdlnsmc", randomize: bool = True,
     """
     config, env_kwargs, names = residual_setup(base, randomize, scenarios, noise_std, **interface)
     levels = noise_levels(env_kwargs.pop("noise_std"))
-    envs = [ResidualTrackEnv(FFSMTrackEnv(scenario=name, noise_std=level, **env_kwargs), config)
+    envs = [ResidualTrackEnv(FFSMTrackEnv(**scenario_kwargs(name), noise_std=level, **env_kwargs), config)
             for level in levels for name in names]
     return envs[0] if len(envs) == 1 else ScenarioChoice(envs)

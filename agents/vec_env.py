@@ -19,6 +19,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 from agents.core import ResidualCore, base_controller
 from agents.env import check_pairs, noise_levels
 from agents.interface import ResidualConfig, observation_size
+from ffsm_gym.randomization import scenario_kwargs
 from ffsm_gym.vector import FFSMTrackVectorEnv
 
 
@@ -42,7 +43,7 @@ class ScenarioMix:
 
     Args:
         num_envs: number of plants.
-        scenarios: the reference scenarios.
+        scenarios: the reference scenarios (names of :func:`~ffsm_gym.randomization.scenario_kwargs`).
         group_of: each sub-env's group (default :func:`default_groups`).
         noise_std: one noise std [rad, rad/s] or a sequence of levels (see :func:`noise_levels`).
         **env_kwargs: the other keywords of :class:`~ffsm_gym.vector.FFSMTrackVectorEnv`.
@@ -63,7 +64,7 @@ class ScenarioMix:
         if any(len(idx) == 0 for idx in self.groups):
             raise ValueError(f"num_envs={num_envs} leaves a pair of scenarios {list(scenarios)} x "
                              f"noise_std {list(levels)} without a sub-env (needs at least {n_groups})")
-        self.envs = [FFSMTrackVectorEnv(len(idx), scenario=scenarios[g % len(scenarios)],
+        self.envs = [FFSMTrackVectorEnv(len(idx), **scenario_kwargs(scenarios[g % len(scenarios)]),
                                         noise_std=levels[g // len(scenarios)], **env_kwargs)
                      for g, idx in enumerate(self.groups)]
         #: The first group's template env (the configuration they share but the reference and noise).

@@ -9,7 +9,9 @@ From one run, interleaved across repeats, medians reported, for N = 1, 16, 64, 2
 
 By default a batch of at least ``PARALLEL_MIN_BATCH`` (128) is spread over numba's threads;
 ``--parallel both`` also measures those sizes with ``parallel=False`` (one thread) beside the default.
-Run it with ``NUMBA_NUM_THREADS=1`` too, to see what the threads buy.
+Run it with ``NUMBA_NUM_THREADS=1`` too, to see what the threads buy. ``--drawn-references`` also
+measures the batched env with ``reference_randomization`` (one reference per sub-environment, from
+the formula instead of the shared table).
 
 Goals at N = 256: batched >= 10x MuJoCo's one-at-a-time rate and >= 30x ``SyncVectorEnv``.
 
@@ -29,6 +31,7 @@ import numpy as np
 from bench_env import mujoco_runner  # the same MuJoCo yardstick as bench_env (this folder)
 
 import ffsm_gym  # noqa: F401  (registers FFSMTrack-v0)
+from ffsm_gym.randomization import ReferenceRandomization
 from ffsm_gym.vector import PARALLEL_MIN_BATCH
 
 
@@ -71,6 +74,8 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 64, 256, 1024])
     parser.add_argument("--parallel", choices=["default", "both"], default="default",
                         help=f"also measure parallel=False at N >= {PARALLEL_MIN_BATCH}")
+    parser.add_argument("--drawn-references", action="store_true",
+                        help="also measure the batched env with a reference drawn per sub-environment")
     args = parser.parse_args()
     if args.seconds <= 0 or args.repeats < 1 or min(args.sizes) < 1:
         parser.error("--seconds, --repeats and --sizes must be positive")
@@ -82,6 +87,9 @@ def main() -> None:
         runners[f"SyncVectorEnv N={n}"] = (vector_runner(n, "sync"), n)
         if args.parallel == "both" and n >= PARALLEL_MIN_BATCH:
             runners[f"serial N={n}"] = (vector_runner(n, "vector_entry_point", parallel=False), n)
+        if args.drawn_references:
+            runners[f"drawn N={n}"] = (vector_runner(n, "vector_entry_point",
+                                                     reference_randomization=ReferenceRandomization()), n)
     rates = measure(runners, args.seconds, args.repeats)
     med = {name: statistics.median(v) for name, v in rates.items()}
     mj = med["mujoco mj_step (one model)"]
@@ -99,6 +107,9 @@ def main() -> None:
         if f"serial N={n}" in med:
             one = med[f"serial N={n}"]
             line += f"   parallel=False: {one:,.0f} (the default is {b / one:.2f}x)"
+        if f"drawn N={n}" in med:
+            drawn = med[f"drawn N={n}"]
+            line += f"   drawn references: {drawn:,.0f} ({drawn / b:.2f}x)"
         print(line)
     if 256 in args.sizes:
         b, s = med["batched N=256"], med["SyncVectorEnv N=256"]

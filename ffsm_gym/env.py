@@ -20,7 +20,7 @@ from ffsm_gym.checks import (
 )
 from ffsm_gym.dynamics import ChainModel
 from ffsm_gym.params import MAX_REPORTED, ChainParams, Disturbance, UnknownDynamics
-from ffsm_gym.randomization import Randomization
+from ffsm_gym.randomization import Randomization, ReferenceRandomization
 from ffsm_gym.scenarios import Scenario, get_scenario, reference
 from ffsm_gym.task import (
     MAX_EPISODE_STEPS,
@@ -87,7 +87,8 @@ class FFSMTrackEnv(gym.Env):
     ## Starting state
     The scenario's initial state (time-varying: at rest at ``q = [pi/4, pi/6, pi/6]``; constant: at
     rest at ``q = 0``), or ``options={"q": [...], "qdot": [...]}`` passed to ``reset`` (finite, inside
-    the divergence bounds, else ``ValueError``). ``seed`` is ``None`` or a non-negative integer.
+    the divergence bounds, else ``ValueError``); under ``reference_randomization``, the drawn start.
+    ``seed`` is ``None`` or a non-negative integer.
 
     ## Episode end
     ``terminated`` when the true state becomes non-finite or leaves
@@ -126,6 +127,10 @@ class FFSMTrackEnv(gym.Env):
     - ``randomization``: a :class:`~ffsm_gym.randomization.Randomization` to draw the unknown
       dynamics and the disturbance anew at every reset (replacing ``unknown_dynamics`` and
       ``disturbance``); ``None`` (default) keeps them fixed.
+    - ``reference_randomization``: a :class:`~ffsm_gym.randomization.ReferenceRandomization` to draw
+      a sinusoidal reference and its start state anew at every reset (replacing the scenario's; drawn
+      after ``randomization``'s, so a seed draws the same plant either way); ``None`` (default) keeps
+      the scenario's. ``episode_scenario`` is the current episode's.
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
 
     ## Version history
@@ -149,6 +154,7 @@ class FFSMTrackEnv(gym.Env):
         reward_weights: RewardWeights | None = None,
         divergence: DivergenceBounds | None = None,
         randomization: Randomization | None = None,
+        reference_randomization: ReferenceRandomization | None = None,
         render_mode: str | None = None,
     ) -> None:
         self.scenario = get_scenario(scenario)
@@ -180,6 +186,14 @@ class FFSMTrackEnv(gym.Env):
         if randomization is not None and not isinstance(randomization, Randomization):
             raise ValueError(f"randomization must be None or a Randomization, got {randomization!r}")
         self.randomization = randomization
+        if reference_randomization is not None:
+            if not isinstance(reference_randomization, ReferenceRandomization):
+                raise ValueError("reference_randomization must be None or a ReferenceRandomization, "
+                                 f"got {reference_randomization!r}")
+            if not (start := reference_randomization.largest_start()) <= self.divergence.max_angle:
+                raise ValueError(f"reference_randomization: a start |q| up to {start:g} rad lies outside "
+                                 f"the divergence bound {self.divergence.max_angle:g} rad")
+        self.reference_randomization = reference_randomization
         if render_mode is not None and (not isinstance(render_mode, str)
                                         or render_mode not in self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
@@ -200,6 +214,8 @@ class FFSMTrackEnv(gym.Env):
         self.plant = plant
         #: This episode's unknown dynamics and disturbance (drawn at reset under ``randomization``).
         self.episode_conditions = (self.unknown_dynamics, self.disturbance)
+        #: The current episode's reference and start state (drawn at reset under ``reference_randomization``).
+        self.episode_scenario = self.scenario
         #: The reference as the kernels read it (shared with the batched env).
         self.reference_table = reference_table(self.scenario.reference.as_array(), self.max_steps, self.dt)
         #: Saturation, reward weights, divergence bounds, step and integrator, as the kernels read them.
@@ -235,24 +251,33 @@ class FFSMTrackEnv(gym.Env):
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown, key=repr)}; "
                              f"valid: {list(RESET_OPTIONS)}")
-        q0, qdot0 = self.initial_state(options)
+        q0, qdot0 = self.initial_state(options)  # checked before anything changes
         super().reset(seed=seed)
-        self._q[0], self._qdot[0] = q0, qdot0
-        self._k = 0
         if self.randomization is not None:
             self.plant = self.sample_plant(self.np_random)
+        if self.reference_randomization is not None:
+            self.episode_scenario = self.reference_randomization.sample(self.np_random, self._n)
+            self.reference_table = reference_table(self.episode_scenario.reference.as_array(), self.max_steps,
+                                                   self.dt)
+            q0, qdot0 = self.initial_state(options, self.episode_scenario)
+        self._q[0], self._qdot[0] = q0, qdot0
+        self._k = 0
         obs = self._observe()
         return obs, {"q": self._q[0].copy(), "qdot": self._qdot[0].copy(), "t": 0.0}
 
-    def initial_state(self, options: Mapping[str, Any]) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        """Return ``(q0, qdot0)`` from ``options["q"]``, ``options["qdot"]`` or the scenario's.
+    def initial_state(self, options: Mapping[str, Any],
+                      scenario: Scenario | None = None) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Return ``(q0, qdot0)`` from ``options["q"]``, ``options["qdot"]`` or ``scenario``'s.
+
+        ``scenario`` defaults to the configured one (``self.scenario``).
 
         Raises:
             ValueError: naming the option if it is not ``n`` finite numbers or lies outside the
                 divergence bounds (the episode would start diverged).
         """
-        q0 = as_vector("options['q']", options.get("q", self.scenario.q0), self._n)
-        qdot0 = as_vector("options['qdot']", options.get("qdot", self.scenario.qdot0), self._n)
+        scenario = self.scenario if scenario is None else scenario
+        q0 = as_vector("options['q']", options.get("q", scenario.q0), self._n)
+        qdot0 = as_vector("options['qdot']", options.get("qdot", scenario.qdot0), self._n)
         self.divergence.check_state(q0, qdot0, ("options['q']", "options['qdot']"))
         return q0, qdot0
 
@@ -297,7 +322,7 @@ class FFSMTrackEnv(gym.Env):
 
     def reference(self) -> np.ndarray:
         """Reference rows ``qr``, ``qr_dot``, ``qr_ddot`` ``(3, n)`` at the current time."""
-        return reference(self.reference_table.params, self.time)
+        return reference(self.reference_table.params[0], self.time)
 
     # ------------------------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:

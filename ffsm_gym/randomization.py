@@ -1,16 +1,17 @@
-"""Per-episode randomization of the disturbance and the model mismatch (for training and studies)."""
+"""Per-episode randomization of the disturbance, the model mismatch and the reference (training, studies)."""
 
 from __future__ import annotations
 
 import math
 import numbers
 from dataclasses import dataclass
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 
 from ffsm_gym.checks import as_vector
 from ffsm_gym.params import Disturbance, UnknownDynamics
+from ffsm_gym.scenarios import SCENARIOS, Scenario, SinusoidalReference
 
 #: Seeds of the project's random draws, disjoint by purpose: training runs use seeds from 0 (each
 #: run's sub-environments ``seed + i`` and their streams), gain tuning episodes seeds from
@@ -80,6 +81,85 @@ class Randomization:
         unknown = UnknownDynamics(mass, inertia, viscous, coulomb, base.coulomb_velocity)
         amp, freq, phase = (tuple(rng.uniform(*r, n)) for r in (self.amplitude, self.frequency, self.phase))
         return unknown, Disturbance(amp, freq, phase, float(rng.uniform(*self.onset)))
+
+
+@dataclass(frozen=True)
+class ReferenceRandomization:
+    """Uniform ranges ``(low, high)`` of a sinusoidal reference and its start, drawn at every ``reset``.
+
+    Each coordinate ``j`` tracks ``qr_j = offset_j + amplitude_j sin(frequency_j t + phase_j)`` and
+    starts at rest at ``q_j = offset_j + start_error_j``. The defaults (a documented **choice**,
+    ``docs/residual_agent.md``, "Training on random references") cover the paper's two references'
+    offsets, amplitudes and frequencies, and their start errors (up to 0.8 rad).
+
+    Draw order (fixed; after :class:`Randomization`'s draws when both are set): per coordinate the
+    offsets, amplitudes, frequencies, phases, then the start errors.
+    """
+
+    offset: tuple[float, float] = (-math.pi / 3, math.pi / 3)  #: [rad]
+    amplitude: tuple[float, float] = (0.0, 0.9)  #: [rad]
+    frequency: tuple[float, float] = (0.2, 2.0)  #: [rad/s]
+    phase: tuple[float, float] = (0.0, 2 * math.pi)  #: [rad]
+    start_error: tuple[float, float] = (-0.8, 0.8)  #: [rad] start angle minus offset
+
+    def __post_init__(self) -> None:
+        for name, lower in (("offset", -math.inf), ("amplitude", 0.0), ("frequency", 0.0),
+                            ("phase", -math.inf), ("start_error", -math.inf)):
+            value = _check_range(f"reference_randomization.{name}", getattr(self, name), lower)
+            object.__setattr__(self, name, value)
+        # The widest draw must be a valid reference (its peaks fit the float32 observation).
+        peak = max(abs(v) for v in self.offset)
+        try:
+            SinusoidalReference((peak,), (self.amplitude[1],), (self.frequency[1],), (0.0,))
+        except ValueError as exc:
+            raise ValueError(f"reference_randomization: {exc}") from None
+
+    def contains(self, scenario: Scenario) -> bool:
+        """Whether ``scenario`` is a possible draw: every coordinate's parameters and start error in range.
+
+        It must start at rest. A phase range at least ``2 pi`` wide holds every phase.
+        """
+        ref = scenario.reference
+        error = tuple(q - c for q, c in zip(scenario.q0, ref.offset, strict=True))
+        values = {"offset": ref.offset, "amplitude": ref.amplitude, "frequency": ref.frequency,
+                  "start_error": error}
+        if self.phase[1] - self.phase[0] < 2 * math.pi:
+            values["phase"] = ref.phase
+        inside = all(getattr(self, name)[0] <= v <= getattr(self, name)[1]
+                     for name, vs in values.items() for v in vs)
+        return inside and all(v == 0.0 for v in scenario.qdot0)
+
+    def largest_start(self) -> float:
+        """The largest ``|q_j|`` a draw can start at [rad] (to check against the divergence bound)."""
+        return max(abs(o + e) for o in self.offset for e in self.start_error)
+
+    def sample(self, rng: np.random.Generator, n: int) -> Scenario:
+        """Draw one episode's reference and start state (at rest) for ``n`` coordinates."""
+        offset, amp, freq, phase, error = (rng.uniform(*r, n) for r in (
+            self.offset, self.amplitude, self.frequency, self.phase, self.start_error))
+        reference = SinusoidalReference(tuple(offset), tuple(amp), tuple(freq), tuple(phase))
+        return Scenario("random-reference", reference, q0=tuple(offset + error))
+
+
+#: The name, beside the paper's :data:`~ffsm_gym.scenarios.SCENARIOS`, of a reference and start drawn
+#: per episode from ``ReferenceRandomization()`` (for lists of scenario names, as in training configs).
+RANDOM_REFERENCE: Final = "random-reference"
+
+
+def scenario_kwargs(name: str) -> dict[str, Any]:
+    """The ``FFSMTrack-v0`` keywords of the scenario called ``name``.
+
+    A paper scenario gives ``{"scenario": name}``; :data:`RANDOM_REFERENCE` gives
+    ``{"reference_randomization": ReferenceRandomization()}``.
+
+    Raises:
+        ValueError: naming the valid names if ``name`` is neither.
+    """
+    if isinstance(name, str) and name == RANDOM_REFERENCE:
+        return {"reference_randomization": ReferenceRandomization()}
+    if isinstance(name, str) and name in SCENARIOS:
+        return {"scenario": name}
+    raise ValueError(f"scenario must be one of {[*SCENARIOS, RANDOM_REFERENCE]}, got {name!r}")
 
 
 def _pad(values: tuple[float, ...], n: int) -> tuple[float, ...]:

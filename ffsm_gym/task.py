@@ -167,20 +167,38 @@ def task_constants(torque_limit: np.ndarray, weights: RewardWeights, bounds: Div
 
 
 class ReferenceTable(NamedTuple):
-    """A sinusoidal reference and its values tabulated at ``t = k dt`` (:func:`reference_table`)."""
+    """Sinusoidal references and their values tabulated at ``t = k dt`` (:func:`reference_table`).
 
-    params: np.ndarray  #: rows offset [rad], amplitude [rad], frequency [rad/s], phase [rad] ``(4, n)``
-    table: np.ndarray  #: rows ``qr``, ``qr_dot``, ``qr_ddot`` at step ``k``, ``(n_steps + 1, 3, n)``
+    There are ``R`` rows: environment ``i`` of a batch reads row ``i``, or row 0 when ``R = 1`` (one
+    reference shared by the batch). A table of ``T`` steps serves ``k < T``; past its end, and always for
+    an empty table (``T = 0``: one reference per environment, drawn per episode,
+    :func:`episode_references`), the kernels evaluate the formula from ``params``.
+    """
+
+    params: np.ndarray  #: rows offset [rad], amplitude [rad], frequency [rad/s], phase [rad] ``(R, 4, n)``
+    table: np.ndarray  #: rows ``qr``, ``qr_dot``, ``qr_ddot`` at step ``k``, ``(R, T, 3, n)``
 
 
 def reference_table(params: np.ndarray, n_steps: int, dt: float) -> ReferenceTable:
-    """Tabulate the reference ``params (4, n)`` at ``t = k dt``, ``k = 0 .. n_steps``.
+    """Tabulate one reference ``params (4, n)`` at ``t = k dt``, ``k = 0 .. n_steps`` (``R = 1``).
 
     The kernels read the table instead of evaluating sines every step; it is computed by the same
-    :func:`~ffsm_gym.scenarios.reference_into`, and past its end they evaluate the formula.
+    :func:`~ffsm_gym.scenarios.reference_into`, so the table and the formula agree to the bit.
     """
     params = np.ascontiguousarray(params, dtype=np.float64)
-    return ReferenceTable(params, reference(params, np.arange(n_steps + 1) * dt))
+    return ReferenceTable(params[None], reference(params, np.arange(n_steps + 1) * dt)[None])
+
+
+def episode_references(params: np.ndarray) -> ReferenceTable:
+    """One reference per environment, ``params (B, 4, n)``, evaluated from the formula (no table).
+
+    The array is kept, not copied: writing row ``i`` changes environment ``i``'s reference.
+    """
+    if params.ndim != 3 or params.shape[1] != 4 or params.dtype != np.float64 \
+            or not params.flags.c_contiguous:
+        raise ValueError(f"params must be a C-contiguous float64 array (B, 4, n), got {params.dtype} "
+                         f"{params.shape}")
+    return ReferenceTable(params, np.empty((params.shape[0], 0, 3, params.shape[2])))
 
 
 class StepRecord(NamedTuple):
@@ -276,11 +294,12 @@ def _integrate(plant, c, q, qdot, k, i, w, m, out):
 
 
 @inline
-def _reference_value(ref, k, dt, r, j):
-    """Row ``r`` (0 ``qr``, 1 ``qr_dot``, 2 ``qr_ddot``) of coordinate ``j`` at step ``k``."""
-    if k < ref.table.shape[0]:
-        return ref.table[k, r, j]
-    return reference_value(ref.params, k * dt, r, j)  # past the table's end: the formula
+def _reference_value(ref, i, k, dt, r, j):
+    """Row ``r`` (0 ``qr``, 1 ``qr_dot``, 2 ``qr_ddot``) of coordinate ``j`` of env ``i`` at step ``k``."""
+    row = i if ref.params.shape[0] > 1 else 0
+    if k < ref.table.shape[1]:
+        return ref.table[row, k, r, j]
+    return reference_value(ref.params[row], k * dt, r, j)  # past the table's end (or none): the formula
 
 
 @inline
@@ -291,7 +310,7 @@ def _observe_into(ref, k, dt, q, qdot, noise, i, obs):
         obs[i, j] = q[i, j] + noise[i, 0, j]
         obs[i, n + j] = qdot[i, j] + noise[i, 1, j]
         for r in range(3):
-            obs[i, (2 + r) * n + j] = _reference_value(ref, k, dt, r, j)
+            obs[i, (2 + r) * n + j] = _reference_value(ref, i, k, dt, r, j)
     obs[i, 5 * n] = k * dt
 
 
@@ -301,7 +320,7 @@ def _score(ref, c, k, i, out):
     track = 0.0
     effort = 0.0
     for j in range(out.q.shape[1]):
-        e = out.q[i, j] - _reference_value(ref, k, c.dt, 0, j)  # the true error, float64 reference
+        e = out.q[i, j] - _reference_value(ref, i, k, c.dt, 0, j)  # the true error, float64 reference
         track += e * e
         u = out.tau[i, j] / c.torque_limit[j]
         effort += u * u
@@ -394,7 +413,7 @@ def task_step(plant: PlantArrays, ref: ReferenceTable, c: TaskConstants, q: np.n
 
     Args:
         plant: the plants, :class:`~ffsm_gym.dynamics.PlantArrays` with batch ``B``.
-        ref: the reference, shared by the environments (:class:`ReferenceTable`).
+        ref: the references (:class:`ReferenceTable`): one shared, or one per environment.
         c: :class:`TaskConstants`.
         q: angles before the step [rad], ``(B, n)`` (may be ``out.q``).
         qdot: rates before the step [rad/s], ``(B, n)`` (may be ``out.qdot``).
@@ -426,7 +445,7 @@ def observe(ref: ReferenceTable, k: np.ndarray, dt: float, q: np.ndarray, qdot: 
     """Return float32 observations ``(B, 5 n + 1)`` of the states ``q``, ``qdot`` at steps ``k``.
 
     Args:
-        ref: the reference.
+        ref: the references (:class:`ReferenceTable`).
         k: step index of each environment, int ``(B,)``; time is ``k dt``.
         dt: step [s].
         q: true angles [rad], ``(B, n)``.

@@ -17,10 +17,13 @@ from gymnasium.vector.utils import batch_space
 from ffsm_gym import dynamics
 from ffsm_gym.checks import check_options, check_seed
 from ffsm_gym.env import FFSMTrackEnv
+from ffsm_gym.scenarios import Scenario
 from ffsm_gym.task import (
     REWARD_TERMS,
     VECTOR_FIELDS,
+    ReferenceTable,
     check_action,
+    episode_references,
     new_record,
     observe,
     task_step,
@@ -114,6 +117,13 @@ class FFSMTrackVectorEnv(VectorEnv):
         self._rngs = [seeding.np_random()[0] for _ in range(b)]
         #: Each sub-environment's unknown dynamics and disturbance of its current episode.
         self.conditions: list[tuple[Any, Any]] = [self.template.episode_conditions] * b
+        #: Each sub-environment's reference and start state of its current episode.
+        self.episode_scenarios: list[Scenario] = [self.template.scenario] * b
+        # One reference for the batch (the template's table), or under reference_randomization one per
+        # sub-environment, its row rewritten at each of its resets.
+        self._reference: ReferenceTable = self.template.reference_table
+        if self.template.reference_randomization is not None:
+            self._reference = episode_references(np.repeat(self._reference.params, b, axis=0))
 
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None,
@@ -128,12 +138,12 @@ class FFSMTrackVectorEnv(VectorEnv):
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown, key=repr)}; "
                              "valid: ['q', 'qdot', 'reset_mask']")
-        q0, qdot0 = self.template.initial_state(options)
+        self.template.initial_state(options)  # checked before anything changes
         idx = np.flatnonzero(mask)
         for i in idx:
             if seeds[i] is not None:  # as Env.reset: without a seed the RNG carries on
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
-        self._reset_envs(idx, q0, qdot0)
+        self._reset_envs(idx, options)
         return self._obs, {"q": self._q.copy(), "qdot": self._qdot.copy(), "t": self._k * self.dt}
 
     def _seeds(self, seed: int | list[int | None] | None) -> list[int | None]:
@@ -148,24 +158,38 @@ class FFSMTrackVectorEnv(VectorEnv):
             raise ValueError(f"seed must be an int or a list of {self.num_envs} seeds, got {len(seed)}")
         return [check_seed(f"seed[{i}]", s) for i, s in enumerate(seed)]
 
-    def _reset_envs(self, idx: np.ndarray, q0: tuple[float, ...], qdot0: tuple[float, ...]) -> None:
-        """Put sub-environments ``idx`` at their initial state (drawing new plants if randomized)."""
+    def _reset_envs(self, idx: np.ndarray, options: dict[str, Any] | None = None) -> None:
+        """Put sub-environments ``idx`` at their initial state (``options`` or the episode's start).
+
+        Under ``randomization`` each draws a new plant, then under ``reference_randomization`` a new
+        reference and start, from its own RNG (the single env's order).
+        """
         if len(idx) == 0:
             return
+        options = {} if options is None else options
+        tpl = self.template
         # Fresh arrays: the old ones are views of a step record already handed out in ``infos``.
         self._q, self._qdot, self._obs = self._q.copy(), self._qdot.copy(), self._obs.copy()
-        self._q[idx] = q0
-        self._qdot[idx] = qdot0
-        self._k[idx] = 0
-        self._needs_reset[idx] = False
-        if self.template.randomization is not None:
-            for i in idx:
-                row = self.template.sample_plant(self._rngs[i])
+        for i in idx:
+            if tpl.randomization is not None:
+                row = tpl.sample_plant(self._rngs[i])
                 for field, value in zip(self._plant, row, strict=True):
                     field[i] = value[0]
-                self.conditions[i] = self.template.episode_conditions
-        self._obs[idx] = observe(self.template.reference_table, self._k[idx], self.dt, self._q[idx],
-                                 self._qdot[idx], self._noise(idx))
+                self.conditions[i] = tpl.episode_conditions
+            if tpl.reference_randomization is not None:
+                self.episode_scenarios[i] = tpl.reference_randomization.sample(self._rngs[i], self._n)
+                self._reference.params[i] = self.episode_scenarios[i].reference.as_array()
+            self._q[i], self._qdot[i] = tpl.initial_state(options, self.episode_scenarios[i])
+        self._k[idx] = 0
+        self._needs_reset[idx] = False
+        self._obs[idx] = observe(self._rows(idx), self._k[idx], self.dt, self._q[idx], self._qdot[idx],
+                                 self._noise(idx))
+
+    def _rows(self, idx: np.ndarray) -> ReferenceTable:
+        """The references of sub-environments ``idx``, in that order."""
+        if self._reference.params.shape[0] == 1:
+            return self._reference
+        return ReferenceTable(self._reference.params[idx], self._reference.table[idx])
 
     def _noise(self, idx: np.ndarray) -> np.ndarray:
         """Measurement noise ``(len(idx), 2, n)``, each row from its sub-environment's RNG."""
@@ -187,7 +211,7 @@ class FFSMTrackVectorEnv(VectorEnv):
             noise[active] = self._noise(active)
         out = new_record(self.num_envs, self._n).views()
         tpl = self.template
-        if not task_step(self._plant, tpl.reference_table, tpl.task_constants, self._q, self._qdot,
+        if not task_step(self._plant, self._reference, tpl.task_constants, self._q, self._qdot,
                          self._k, a, noise, out, self._work, self._parallel):
             i = int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])
             raise ValueError(f"actions must be finite, got {a[i]} for sub-environment {i}")
@@ -203,7 +227,7 @@ class FFSMTrackVectorEnv(VectorEnv):
         if any_resetting:  # NEXT_STEP: these finished last step; reset them instead of stepping
             idx = np.flatnonzero(resetting)
             terminated = terminated.copy()
-            self._reset_envs(idx, self.template.scenario.q0, self.template.scenario.qdot0)
+            self._reset_envs(idx)
             rewards[idx], terminated[idx], truncated[idx] = 0.0, False, False
             infos["q"][idx], infos["qdot"][idx], infos["t"][idx] = self._q[idx], self._qdot[idx], 0.0
         done = terminated | truncated
@@ -212,7 +236,7 @@ class FFSMTrackVectorEnv(VectorEnv):
                 infos["final_obs"], infos["_final_obs"] = out.obs.copy(), done
                 infos["final_info"] = {k: v.copy() for k, v in infos.items() if not k.startswith("final")}
                 infos["_final_info"] = done
-                self._reset_envs(np.flatnonzero(done), tpl.scenario.q0, tpl.scenario.qdot0)
+                self._reset_envs(np.flatnonzero(done))
         else:
             self._needs_reset = done
         return self._obs, rewards, terminated, truncated, infos

@@ -81,7 +81,8 @@ def run_episodes(
     an episode is masked out (its action zeroed, its autoreset ignored). A non-finite action for a
     running episode ends it as diverged (a recorded failure, not a crash).
 
-    The error is ``info["q"] - qr(t)`` with the scenario's reference at the same times ``k dt``
+    The error is ``info["q"] - qr(t)`` with the episode's reference (the scenario's, or its draw under
+    ``reference_randomization``) at the same times ``k dt``
     (the true state, not the noisy measurement). Metrics: :func:`ffsm_gym.metrics.metric_rows` in
     both conventions with its ``onset`` (the pre/post windows) = the episode's disturbance onset
     (the earliest over joints; ``None`` when off), over the finite part of a diverged episode.
@@ -133,9 +134,9 @@ def run_episodes(
             chunk = _record_chunk(venv, make_predictor(venv), seed + j0, bar)
             if j0 == 0:
                 onset0 = chunk.onsets[0]
-            qr = reference(venv.template.scenario.reference.as_array(), chunk.t)[:, 0]
             for i in range(size):
                 j = j0 + i
+                qr = reference(chunk.references[i], chunk.t)[:, 0]
                 steps[j], diverged[j] = chunk.steps[i], chunk.diverged[i]
                 traj = _trajectory(chunk, qr, i, j)
                 window_onset = chunk.onsets[i] if onset == "disturbance" else onset
@@ -159,6 +160,9 @@ class _Chunk(NamedTuple):
     steps: np.ndarray  #: int ``(B,)``
     diverged: np.ndarray  #: bool ``(B,)``
     onsets: list[float | None]  #: [s] per sub-environment
+    #: each sub-environment's reference rows ``(4, n)`` of its first episode
+    #: (:meth:`~ffsm_gym.scenarios.SinusoidalReference.as_array`)
+    references: list[np.ndarray]
 
 
 def _record_chunk(venv: FFSMTrackVectorEnv, predictor: Predictor, seed: int, bar: Any) -> _Chunk:
@@ -166,6 +170,8 @@ def _record_chunk(venv: FFSMTrackVectorEnv, predictor: Predictor, seed: int, bar
     b, n, n_steps = venv.num_envs, venv.single_action_space.shape[0], venv.max_steps
     obs, info = venv.reset(seed=seed)
     onsets = [disturbance_onset(venv.conditions[i][1]) for i in range(b)]
+    # taken now: a sub-env that ends early is reset (and may draw a new reference) before the chunk ends
+    references = [venv.episode_scenarios[i].reference.as_array() for i in range(b)]
     if hasattr(predictor, "reset"):
         predictor.reset()
     q = np.empty((n_steps + 1, b, n))
@@ -197,7 +203,7 @@ def _record_chunk(venv: FFSMTrackVectorEnv, predictor: Predictor, seed: int, bar
             break
     if bar is not None:
         bar.update(n_steps - done_steps)
-    return _Chunk(np.arange(n_steps + 1) * venv.dt, q, tau, saturated, steps, diverged, onsets)
+    return _Chunk(np.arange(n_steps + 1) * venv.dt, q, tau, saturated, steps, diverged, onsets, references)
 
 
 def _trajectory(chunk: _Chunk, qr: np.ndarray, i: int, episode: int) -> Trajectory:

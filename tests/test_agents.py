@@ -25,6 +25,7 @@ from agents.training import TrainSettings, load_hyperparams, train  # noqa: E402
 from agents.vec_env import ResidualVecEnv  # noqa: E402
 from baselines import make_controller  # noqa: E402
 from ffsm_gym.params import IDEAL_PLANT  # noqa: E402
+from ffsm_gym.randomization import scenario_kwargs  # noqa: E402
 
 DURATION = 0.3  # s: 300 physics steps, 30 agent steps
 TINY_HP = ("FFSMResidual-v0:\n  n_envs: 2\n  n_timesteps: {steps}\n  policy: MlpPolicy\n  n_steps: 64\n"
@@ -379,13 +380,16 @@ def test_without_the_estimate_the_observation_is_the_default_one_less_d_and_d_pr
         np.testing.assert_array_equal(np.concatenate([o_full[:18], o_full[24:]]), o_short)
 
 
-@pytest.mark.parametrize(("noise_std", "period_means", "noise_gate"),
-                         [(0.0, False, 0.0), ((0.0, 0.01), False, 0.0), ((0.0, 0.01), True, 0.005)])
+@pytest.mark.parametrize(("noise_std", "period_means", "noise_gate", "scenarios"),
+                         [(0.0, False, 0.0, ("time-varying", "constant")),
+                          ((0.0, 0.01), False, 0.0, ("time-varying", "constant")),
+                          ((0.0, 0.01), True, 0.005, ("time-varying", "constant")),
+                          (0.0, False, 0.0, ("random-reference", "constant"))])
 def test_the_batched_training_env_equals_the_single_wrapper_for_every_sub_env(noise_std, period_means,
-                                                                              noise_gate):
+                                                                              noise_gate, scenarios):
     # With two noise levels sub-env i runs scenario i % 2 at level i // 2 (the documented grouping);
     # equal rewards also mean each shadow plant has its agent's noise level and draws.
-    config, physics, scenarios = residual_setup(randomize=True, scenarios=("time-varying", "constant"),
+    config, physics, scenarios = residual_setup(randomize=True, scenarios=scenarios,
                                                 noise_std=noise_std, period_means=period_means,
                                                 noise_gate=noise_gate)
     vec = ResidualVecEnv(4, config, scenarios=scenarios, fixed_seeds=[5, 6, 7, 8], duration=DURATION,
@@ -396,7 +400,8 @@ def test_the_batched_training_env_equals_the_single_wrapper_for_every_sub_env(no
     levels = np.atleast_1d(noise_std)
     singles = []
     for i in range(4):
-        env = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION, scenario=scenarios[i % 2],
+        reference = scenario_kwargs(scenarios[i % 2])
+        env = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION, **reference,
                                         randomization=physics["randomization"],
                                         noise_std=float(levels[(i // 2) % len(levels)])), config)
         singles.append((env, env.reset(seed=5 + i)[0]))
@@ -411,6 +416,25 @@ def test_the_batched_training_env_equals_the_single_wrapper_for_every_sub_env(no
             assert rew_v[i] == np.float32(rew_s)
             assert done_v[i] == (term or trunc)
     assert done_v.all() and infos[1]["TimeLimit.truncated"] and "terminal_observation" in infos[1]
+
+
+def test_a_drawn_reference_is_the_shadow_s_too():
+    """Under a relative reward each shadow plant tracks its agent's drawn reference.
+
+    A zero residual earns exactly zero, episode after episode.
+    """
+    config, physics, scenarios = residual_setup(scenarios=("random-reference",))
+    vec = ResidualVecEnv(3, config, scenarios=scenarios, duration=0.2, **physics)
+    vec.seed(9)
+    vec.reset()
+    plants = vec.physics.envs[0]
+    seen = set()
+    for _ in range(45):  # 20 agent steps an episode: two autoresets
+        _, reward, _, _ = vec.step(np.zeros((3, 3), np.float32))
+        np.testing.assert_array_equal(reward, 0.0)
+        assert plants.episode_scenarios[:3] == plants.episode_scenarios[3:]
+        seen.update(plants.episode_scenarios[:3])
+    assert len(seen) == 9
 
 
 def test_the_gymnasium_env_draws_each_episode_s_scenario_and_noise_level():
@@ -759,6 +783,7 @@ def test_a_model_of_another_interface_version_is_refused_by_name(tiny_run, tmp_p
         (lambda: ResidualTrackEnv(gym.make("Pendulum-v1")), "FFSMTrack"),
         (lambda: residual_setup(windiness=3), "windiness"),
         (lambda: residual_setup(base="pid"), "pid"),
+        (lambda: residual_setup(scenarios=["constant", "sine"]), r"scenarios\[1\]: .*got 'sine'"),
         (lambda: residual_setup(noise_std=[]), "noise_std"),
         (lambda: residual_setup(noise_std=[0.0, -0.01]), r"noise_std\[1\]"),
         (lambda: residual_setup(noise_std="0.01"), "noise_std"),

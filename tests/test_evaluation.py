@@ -9,6 +9,7 @@ from baselines import CONTROLLERS, make_controller
 from ffsm_gym.env import FFSMTrackEnv
 from ffsm_gym.metrics import CONVENTIONS, TORQUE_METRICS
 from ffsm_gym.params import Disturbance
+from ffsm_gym.randomization import ReferenceRandomization
 from ffsm_gym.scenarios import reference
 from ffsm_gym.task import DivergenceBounds
 from ffsm_lab import evaluate as ev
@@ -59,8 +60,11 @@ def test_rows_for_each_joint_metric_convention_and_window():
     np.testing.assert_allclose(traj.error, traj.q - traj.qr)
 
 
-def test_error_is_the_true_state_minus_the_reference_of_a_single_env():
+@pytest.mark.parametrize("drawn", [False, True], ids=["scenario", "drawn-reference"])
+def test_error_is_the_true_state_minus_the_reference_of_a_single_env(drawn):
     kwargs = {**SHORT, "noise_std": 0.05}
+    if drawn:
+        kwargs["reference_randomization"] = ReferenceRandomization()
     res = rollout.run_episodes(tdlnsmc, kwargs, n_episodes=1, seed=3)
     env = FFSMTrackEnv(**kwargs)
     ctrl = make_controller("tdlnsmc", env)
@@ -73,7 +77,8 @@ def test_error_is_the_true_state_minus_the_reference_of_a_single_env():
         q.append(info["q"])
         done = terminated or truncated
     q = np.array(q)
-    qr = reference(env.scenario.reference.as_array(), np.arange(len(q)) * env.dt)[:, 0]
+    assert drawn == (env.episode_scenario != env.scenario)
+    qr = reference(env.episode_scenario.reference.as_array(), np.arange(len(q)) * env.dt)[:, 0]
     np.testing.assert_allclose(res.trajectories[0].q, q, rtol=0, atol=1e-12)
     np.testing.assert_allclose(res.trajectories[0].error, q - qr, rtol=0, atol=1e-12)
 
@@ -101,6 +106,22 @@ def test_diverging_episodes_are_recorded_not_raised():
     assert all(np.isfinite(r.value) for r in res.rows)
     traj = res.trajectories[0]
     assert traj.diverged and traj.tau.shape[0] == res.steps[0]
+
+
+def test_an_episode_that_ends_early_keeps_its_own_drawn_reference():
+    """An episode's error is measured against its own first draw.
+
+    Episode 2 diverges first and its sub-env is reset (a new draw) while the others run on; its
+    reference is still that of a single env seeded ``seed + 2``.
+    """
+    kwargs = {**SHORT, "reference_randomization": ReferenceRandomization(),
+              "divergence": DivergenceBounds(max_rate=1.0)}
+    res = rollout.run_episodes(tdlnsmc, kwargs, 3, seed=5, keep_trajectories=(2,))
+    assert res.diverged.all() and res.steps[2] < res.steps.max()  # the others step on after it
+    env = FFSMTrackEnv(**kwargs)
+    env.reset(seed=7)
+    traj = res.trajectories[2]
+    np.testing.assert_array_equal(traj.qr, reference(env.episode_scenario.reference.as_array(), traj.t)[:, 0])
 
 
 def test_non_finite_actions_end_the_episode_as_diverged():

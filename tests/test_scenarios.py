@@ -45,7 +45,7 @@ GENERIC = Scenario("generic", SinusoidalReference((0.1, -0.4, 1.0), (0.3, 1.2, 0
 def table(scenario):
     """The env's reference table ``(N + 1, 3, n)`` (rows qr, qr_dot, qr_ddot at ``t = k dt``), and ``t``."""
     env = FFSMTrackEnv(scenario=scenario)
-    rows = env.reference_table.table
+    rows = env.reference_table.table[0]
     return rows, np.arange(rows.shape[0]) * env.dt
 
 

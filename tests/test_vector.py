@@ -7,13 +7,16 @@ from gymnasium.vector import AutoresetMode
 
 import ffsm_gym  # noqa: F401
 from ffsm_gym.env import FFSMTrackEnv
-from ffsm_gym.randomization import Randomization
+from ffsm_gym.randomization import Randomization, ReferenceRandomization
 from ffsm_gym.vector import FFSMTrackVectorEnv
 
 KWARGS = [
     {},
     {"noise_std": 0.05, "integrator": "rk4", "scenario": "constant"},
     {"randomization": Randomization(), "payload": True},
+    # one reference per sub-env from the formula, against the single env's table
+    {"reference_randomization": ReferenceRandomization(), "randomization": Randomization(),
+     "noise_std": 0.01},
 ]
 
 
