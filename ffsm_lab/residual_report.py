@@ -32,7 +32,7 @@ import numpy as np
 
 from ffsm_gym.files import atomic_directory, atomic_file
 from ffsm_gym.params import Disturbance
-from ffsm_gym.randomization import HELD_OUT_SEED
+from ffsm_gym.randomization import HELD_OUT_SEED, ReferenceRandomization
 from ffsm_gym.scenarios import Scenario, SinusoidalReference
 from ffsm_lab.backends import Backend, run_units
 from ffsm_lab.evaluate import Evaluation, evaluate_policy
@@ -63,14 +63,18 @@ def _sine(name: str, offset: tuple[float, ...], amplitude: tuple[float, ...], fr
     return Scenario(name, SinusoidalReference(offset, amplitude, frequency, phase), q0=offset)
 
 
-#: References no agent is trained on (**choice**; training sees the paper's time-varying and constant
-#: ones), case name -> scenario: other offsets, amplitudes, frequencies and phases, each from rest at
-#: its offsets. The first starts ``q0`` and ``q2`` 0.43 rad off, the second ``q1`` 0.9 rad off.
+#: References no agent is trained on (**choice**), case name -> scenario: other offsets, amplitudes,
+#: frequencies and phases, each from rest at its offsets. The first starts ``q0`` and ``q2`` 0.43 rad
+#: off, the second ``q1`` 0.9 rad off; both are possible draws of ``ReferenceRandomization()`` (the
+#: ``random-reference`` training scenario). The third is not: ``q0``'s frequency, ``q1``'s offset and
+#: ``q2``'s amplitude lie beyond its ranges (it starts ``q1`` 0.5 rad off).
 UNSEEN_REFERENCES: Final = {
     "reference-unseen": _sine("unseen-sine", (math.pi / 6, math.pi / 3, -math.pi / 6), (0.5, 0.6, 0.6),
                               (1.2, 1.5, 1.0), (math.pi / 3, 0.0, math.pi / 4)),
     "reference-unseen-2": _sine("unseen-sine-2", (math.pi / 3, 0.0, math.pi / 4), (0.3, 0.9, 0.4),
                                 (0.5, 0.6, 2.0), (0.0, math.pi / 2, math.pi)),
+    "reference-unseen-3": _sine("unseen-sine-3", (-math.pi / 4, math.pi / 2, -math.pi / 3), (0.4, 0.5, 1.1),
+                                (2.6, 0.9, 0.7), (math.pi / 6, 3 * math.pi / 2, 0.0)),
 }
 
 
@@ -79,8 +83,10 @@ def _reference_label(scenario: Scenario) -> str:
     ref = scenario.reference
     terms = ", ".join(f"{c:.3g} + {a:.3g} sin({w:.3g} t + {p:.3g})" for c, a, w, p in
                       zip(ref.offset, ref.amplitude, ref.frequency, ref.phase, strict=True))
-    return (f"a reference no agent was trained on ([{terms}] rad), table 2 gains, disturbance and model "
-            "mismatch drawn per episode as in training (held-out seeds from 900000)")
+    family = "inside" if ReferenceRandomization().contains(scenario) else "outside"
+    return (f"a reference no agent was trained on ([{terms}] rad; {family} the random-reference training "
+            "ranges), table 2 gains, disturbance and model mismatch drawn per episode as in training "
+            "(held-out seeds from 900000)")
 
 
 #: Cases outside the training distribution (payload, disturbances beyond its ranges): each once at the

@@ -393,29 +393,36 @@ def test_each_out_of_distribution_case_is_also_evaluated_over_drawn_phases(name)
     assert phases[0] != phases[1] != paper.phase
 
 
-@pytest.mark.parametrize("name", ["reference-unseen", "reference-unseen-2"])
+@pytest.mark.parametrize("name", ["reference-unseen", "reference-unseen-2", "reference-unseen-3"])
 def test_each_unseen_reference_case_is_a_reference_no_shipped_agent_was_trained_on(name):
     """``reference-unseen*``: the training distribution's plants and disturbances, another reference.
 
     Each shipped model's ``config.json`` names the scenarios it was trained on; the case's reference and
-    start state must be none of them, and its episodes draw the mismatch and the disturbance (from the
-    held-out seeds) as the randomized case does.
+    start state must be none of the named ones, and its episodes draw the mismatch and the disturbance
+    (from the held-out seeds) as the randomized case does. Against ``random-reference`` training the
+    first two are possible draws (held-out ones) and the third is not, as its label says.
     """
     from pathlib import Path
 
     import gymnasium as gym
 
     import ffsm_gym  # noqa: F401
+    from ffsm_gym.randomization import RANDOM_REFERENCE, ReferenceRandomization
     from ffsm_gym.scenarios import get_scenario
 
     case = rr.OOD_CASES[name]
     assert case.default_seed == 900000 and rr.EPISODES[case.name] == 20
     env = gym.make("FFSMTrack-v0", **case.env_kwargs()).unwrapped
     assert env.scenario == rr.UNSEEN_REFERENCES[name]
+    inside = name != "reference-unseen-3"
+    assert ReferenceRandomization().contains(env.scenario) == inside
+    assert ("; inside the random-reference" if inside else "; outside the random-reference") in case.label
     models = sorted((Path(__file__).parents[1] / "agents" / "models").glob("*/config.json"))
     assert len(models) >= 3
     for path in models:
         for trained_name in json.loads(path.read_text())["env_kwargs"]["scenarios"]:
+            if trained_name == RANDOM_REFERENCE:  # a draw equal to it has probability zero
+                continue
             trained = get_scenario(trained_name)
             assert trained.reference != env.scenario.reference and trained.q0 != env.scenario.q0, path
     randomized = gym.make("FFSMTrack-v0", **rr.case("randomized").env_kwargs()).unwrapped
