@@ -32,7 +32,7 @@ import numpy as np
 
 from ffsm_gym.files import atomic_directory, atomic_file
 from ffsm_gym.params import Disturbance
-from ffsm_gym.randomization import HELD_OUT_SEED, ReferenceRandomization
+from ffsm_gym.randomization import HELD_OUT_SEED, RANDOM_REFERENCE, scenario_kwargs
 from ffsm_gym.scenarios import Scenario, SinusoidalReference
 from ffsm_lab.backends import Backend, run_units
 from ffsm_lab.evaluate import Evaluation, evaluate_policy
@@ -83,7 +83,9 @@ def _reference_label(scenario: Scenario) -> str:
     ref = scenario.reference
     terms = ", ".join(f"{c:.3g} + {a:.3g} sin({w:.3g} t + {p:.3g})" for c, a, w, p in
                       zip(ref.offset, ref.amplitude, ref.frequency, ref.phase, strict=True))
-    family = "inside" if ReferenceRandomization().contains(scenario) else "outside"
+    # the ranges the random-reference training scenario draws from, taken where it is defined
+    ranges = scenario_kwargs(RANDOM_REFERENCE)["reference_randomization"]
+    family = "inside" if ranges.contains(scenario) else "outside"
     return (f"a reference no agent was trained on ([{terms}] rad; {family} the random-reference training "
             "ranges), table 2 gains, disturbance and model mismatch drawn per episode as in training "
             "(held-out seeds from 900000)")
