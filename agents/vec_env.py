@@ -19,7 +19,6 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 from agents.core import ResidualCore, base_controller
 from agents.env import check_pairs, noise_levels
 from agents.interface import ResidualConfig, observation_size
-from ffsm_gym.randomization import scenario_kwargs
 from ffsm_gym.vector import FFSMTrackVectorEnv
 
 
@@ -38,8 +37,9 @@ class ScenarioMix:
     Sub-env ``i`` is in group ``group_of[i]`` (default :func:`default_groups`): group ``g`` runs
     ``scenarios[g % S]`` with measurement noise std ``noise_std[g // S]``. It offers the part of
     :class:`~ffsm_gym.vector.FFSMTrackVectorEnv` the residual loop uses (``reset`` with per-sub-env
-    seeds or a ``reset_mask``, ``step``, ``template``), each group's sub-environments stepped as one
-    batch.
+    seeds or a ``reset_mask``, ``step``, ``template``). The sub-environments of one noise level are
+    stepped as one batch, whatever their scenarios (``FFSMTrackVectorEnv(scenarios=...)``): one
+    kernel call per noise level and physics step.
 
     Args:
         num_envs: number of plants.
@@ -57,17 +57,19 @@ class ScenarioMix:
         if not scenarios:
             raise ValueError("scenarios must name at least one scenario")
         levels = noise_levels(noise_std)
-        n_groups = len(scenarios) * len(levels)
-        of = np.array(default_groups(num_envs, len(scenarios), len(levels)) if group_of is None else group_of)
-        self.num_envs = num_envs
-        self.groups = [np.flatnonzero(of == g) for g in range(n_groups)]
-        if any(len(idx) == 0 for idx in self.groups):
+        n_scenarios = len(scenarios)
+        n_groups = n_scenarios * len(levels)
+        of = np.array(default_groups(num_envs, n_scenarios, len(levels)) if group_of is None else group_of)
+        if any(not (of == g).any() for g in range(n_groups)):
             raise ValueError(f"num_envs={num_envs} leaves a pair of scenarios {list(scenarios)} x "
                              f"noise_std {list(levels)} without a sub-env (needs at least {n_groups})")
-        self.envs = [FFSMTrackVectorEnv(len(idx), **scenario_kwargs(scenarios[g % len(scenarios)]),
-                                        noise_std=levels[g // len(scenarios)], **env_kwargs)
-                     for g, idx in enumerate(self.groups)]
-        #: The first group's template env (the configuration they share but the reference and noise).
+        self.num_envs = num_envs
+        #: The sub-envs of each noise level, in order; ``envs[l]`` steps them as one batch.
+        self.groups = [np.flatnonzero(of // n_scenarios == level) for level in range(len(levels))]
+        self.envs = [FFSMTrackVectorEnv(len(idx), scenarios=[scenarios[g % n_scenarios] for g in of[idx]],
+                                        noise_std=levels[level], **env_kwargs)
+                     for level, idx in enumerate(self.groups)]
+        #: Sub-env 0's template env (the configuration they share but the reference and noise).
         self.template = self.envs[0].template
         self._obs = np.zeros((num_envs, self.template.observation_space.shape[0]), np.float32)
 

@@ -6,6 +6,7 @@ Each sub-environment behaves exactly like a single ``FFSMTrackEnv`` seeded with 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, Final
 
 import numba
@@ -17,6 +18,7 @@ from gymnasium.vector.utils import batch_space
 from ffsm_gym import dynamics
 from ffsm_gym.checks import check_options, check_seed
 from ffsm_gym.env import FFSMTrackEnv
+from ffsm_gym.randomization import scenario_kwargs
 from ffsm_gym.scenarios import Scenario
 from ffsm_gym.task import (
     REWARD_TERMS,
@@ -45,6 +47,30 @@ def _check_parallel(parallel: bool | None) -> bool:
     return parallel
 
 
+def _templates(num_envs: int, scenarios: Sequence[str] | None,
+               env_kwargs: dict[str, Any]) -> tuple[FFSMTrackEnv, list[FFSMTrackEnv]]:
+    """The template env and each sub-env's (one template per distinct scenario name)."""
+    if scenarios is None:
+        template = FFSMTrackEnv(**env_kwargs)
+        return template, [template] * num_envs
+    clash = sorted({"scenario", "reference_randomization"} & set(env_kwargs))
+    if clash:
+        raise ValueError(f"scenarios gives each sub-environment its scenario; do not also pass {clash}")
+    if isinstance(scenarios, str) or not isinstance(scenarios, Sequence) or len(scenarios) != num_envs:
+        raise ValueError(f"scenarios must be a sequence of {num_envs} scenario names (one per "
+                         f"sub-environment), got {scenarios!r}")
+    by_name: dict[str, FFSMTrackEnv] = {}
+    for i, name in enumerate(scenarios):
+        try:
+            kwargs = scenario_kwargs(name)
+        except ValueError as exc:
+            raise ValueError(f"scenarios[{i}]: {exc}") from None
+        if name not in by_name:
+            by_name[name] = FFSMTrackEnv(**kwargs, **env_kwargs)
+    subs = [by_name[name] for name in scenarios]
+    return subs[0], subs
+
+
 class FFSMTrackVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`~ffsm_gym.env.FFSMTrackEnv` stepped together.
 
@@ -61,16 +87,25 @@ class FFSMTrackVectorEnv(VectorEnv):
         parallel: spread batches of at least :data:`PARALLEL_MIN_BATCH` over numba's threads
             (``numba.set_num_threads``); ``None`` (default) takes :data:`PARALLEL_DEFAULT`. The results
             are the same either way (each sub-environment is computed alone).
+        scenarios: one scenario name per sub-environment (the names of
+            :func:`~ffsm_gym.randomization.scenario_kwargs`: a paper scenario, or ``random-reference``
+            for a reference drawn per episode), instead of ``scenario`` / ``reference_randomization``
+            for all: sub-env ``i`` behaves exactly like a single env made with
+            ``scenario_kwargs(scenarios[i])``, and the batch is still stepped as one.
         **env_kwargs: keywords of :class:`~ffsm_gym.env.FFSMTrackEnv`.
 
     ``infos`` holds every key of the single env's ``info`` as an array over sub-environments.
+
+    Raises:
+        ValueError: naming the bad keyword (``scenarios`` of the wrong length, an unknown name, or
+            given with ``scenario`` or ``reference_randomization``).
     """
 
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int, max_episode_steps: int | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, parallel: bool | None = None,
-                 **env_kwargs: Any) -> None:
+                 scenarios: Sequence[str] | None = None, **env_kwargs: Any) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if env_kwargs.get("render_mode") is not None:
@@ -82,8 +117,9 @@ class FFSMTrackVectorEnv(VectorEnv):
                              f"got {autoreset_mode!r}") from None
         if mode == AutoresetMode.DISABLED:
             raise ValueError("autoreset_mode Disabled is not supported; use NextStep or SameStep")
-        #: The template single env: holds and validates the configuration, never stepped.
-        self.template = FFSMTrackEnv(**env_kwargs)
+        #: The template single env: holds and validates the configuration, never stepped (with
+        #: ``scenarios``, sub-env 0's).
+        self.template, self._templates = _templates(int(num_envs), scenarios, env_kwargs)
         self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         self.num_envs = int(num_envs)
         steps = self.template.max_steps
@@ -109,8 +145,8 @@ class FFSMTrackVectorEnv(VectorEnv):
         self._work = workspace(n, 4 * numba.config.NUMBA_NUM_THREADS if self._parallel else 1)
         self._same_step = mode == AutoresetMode.SAME_STEP
         self._zero_noise = np.zeros((b, 2, n))
-        self._q = np.tile(self.template.scenario.q0, (b, 1))
-        self._qdot = np.tile(self.template.scenario.qdot0, (b, 1))
+        self._q = np.array([t.scenario.q0 for t in self._templates], dtype=float)
+        self._qdot = np.array([t.scenario.qdot0 for t in self._templates], dtype=float)
         self._k = np.zeros(b, dtype=np.int64)
         self._obs = np.zeros((b, *self.single_observation_space.shape), np.float32)
         self._needs_reset = np.zeros(b, dtype=bool)
@@ -118,12 +154,14 @@ class FFSMTrackVectorEnv(VectorEnv):
         #: Each sub-environment's unknown dynamics and disturbance of its current episode.
         self.conditions: list[tuple[Any, Any]] = [self.template.episode_conditions] * b
         #: Each sub-environment's reference and start state of its current episode.
-        self.episode_scenarios: list[Scenario] = [self.template.scenario] * b
-        # One reference for the batch (the template's table), or under reference_randomization one per
-        # sub-environment, its row rewritten at each of its resets.
+        self.episode_scenarios: list[Scenario] = [t.scenario for t in self._templates]
+        # One reference for the batch (the template's table), or, under reference_randomization or with
+        # several scenarios, one per sub-environment from the formula (the table's values to the bit),
+        # a drawn reference's row rewritten at each of its resets.
         self._reference: ReferenceTable = self.template.reference_table
-        if self.template.reference_randomization is not None:
-            self._reference = episode_references(np.repeat(self._reference.params, b, axis=0))
+        if any(t.reference_randomization is not None or t is not self.template for t in self._templates):
+            self._reference = episode_references(
+                np.concatenate([t.reference_table.params for t in self._templates]))
 
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None,
@@ -161,8 +199,9 @@ class FFSMTrackVectorEnv(VectorEnv):
     def _reset_envs(self, idx: np.ndarray, options: dict[str, Any] | None = None) -> None:
         """Put sub-environments ``idx`` at their initial state (``options`` or the episode's start).
 
-        Under ``randomization`` each draws a new plant, then under ``reference_randomization`` a new
-        reference and start, from its own RNG (the single env's order).
+        Under ``randomization`` each draws a new plant, then, if its scenario is drawn
+        (``reference_randomization``), a new reference and start, from its own RNG (the single env's
+        order).
         """
         if len(idx) == 0:
             return
@@ -176,10 +215,11 @@ class FFSMTrackVectorEnv(VectorEnv):
                 for field, value in zip(self._plant, row, strict=True):
                     field[i] = value[0]
                 self.conditions[i] = tpl.episode_conditions
-            if tpl.reference_randomization is not None:
-                self.episode_scenarios[i] = tpl.reference_randomization.sample(self._rngs[i], self._n)
+            sub = self._templates[i]
+            if sub.reference_randomization is not None:
+                self.episode_scenarios[i] = sub.reference_randomization.sample(self._rngs[i], self._n)
                 self._reference.params[i] = self.episode_scenarios[i].reference.as_array()
-            self._q[i], self._qdot[i] = tpl.initial_state(options, self.episode_scenarios[i])
+            self._q[i], self._qdot[i] = sub.initial_state(options, self.episode_scenarios[i])
         self._k[idx] = 0
         self._needs_reset[idx] = False
         self._obs[idx] = observe(self._rows(idx), self._k[idx], self.dt, self._q[idx], self._qdot[idx],
@@ -194,7 +234,7 @@ class FFSMTrackVectorEnv(VectorEnv):
     def _noise(self, idx: np.ndarray) -> np.ndarray:
         """Measurement noise ``(len(idx), 2, n)``, each row from its sub-environment's RNG."""
         std = self.template.noise_std
-        if std == 0.0:
+        if std == 0.0 or len(idx) == 0:  # none: every sub-env resets this step
             return np.zeros((len(idx), 2, self._n))
         return np.stack([self._rngs[i].normal(0.0, std, (2, self._n)) for i in idx])
 

@@ -7,7 +7,7 @@ from gymnasium.vector import AutoresetMode
 
 import ffsm_gym  # noqa: F401
 from ffsm_gym.env import FFSMTrackEnv
-from ffsm_gym.randomization import Randomization, ReferenceRandomization
+from ffsm_gym.randomization import Randomization, ReferenceRandomization, scenario_kwargs
 from ffsm_gym.vector import FFSMTrackVectorEnv
 
 KWARGS = [
@@ -65,6 +65,43 @@ def test_each_sub_env_matches_a_single_env(kwargs, num_envs):
             np.testing.assert_array_equal(info["q"], info_v[k][1][i])
             np.testing.assert_array_equal(info["tau"], info_v[k][2][i])
             np.testing.assert_array_equal(info["disturbance"], info_v[k][3][i])
+
+
+@pytest.mark.parametrize("num_envs", [5, 140])  # 140 runs the multi-core kernel
+def test_a_batch_of_several_scenarios_matches_single_envs_of_each(num_envs):
+    """With ``scenarios``, env i seeded with s gives the trajectory of a single env of its scenario.
+
+    The batch mixes paper references (read from the formula here, from the table in the single env)
+    with drawn ones, across an autoreset.
+    """
+    names = (["constant", "random-reference", "time-varying", "random-reference", "constant"]
+             * num_envs)[:num_envs]
+    kwargs = {"randomization": Randomization(), "noise_std": 0.01, "duration": 0.03}
+    steps, seed = 45, 5  # 30 steps an episode: one autoreset (NEXT_STEP)
+    vec = FFSMTrackVectorEnv(num_envs, scenarios=names, **kwargs)
+    actions = np.random.default_rng(1).uniform(-1.2, 1.2, (steps, num_envs, 3))
+    trace = [vec.reset(seed=seed)[0]]
+    rewards, drawn = [], [list(vec.episode_scenarios)]
+    for k in range(steps):
+        obs, rew, _, _, _ = vec.step(actions[k])
+        trace.append(obs)
+        rewards.append(rew)
+        drawn.append(list(vec.episode_scenarios))
+    for i in sorted({0, 1, 2, num_envs - 1}):
+        env = FFSMTrackEnv(**scenario_kwargs(names[i]), **kwargs)
+        obs, _ = env.reset(seed=seed + i)
+        np.testing.assert_array_equal(obs, trace[0][i])
+        assert env.episode_scenario == drawn[0][i]
+        for k in range(steps):
+            if k == 30:  # the batch reset this sub-env instead of stepping it
+                obs, _ = env.reset()
+                np.testing.assert_array_equal(obs, trace[k + 1][i])
+                assert rewards[k][i] == 0.0 and env.episode_scenario == drawn[k + 1][i]
+                continue
+            obs, rew, *_ = env.step(actions[k, i])
+            np.testing.assert_array_equal(obs, trace[k + 1][i])
+            assert rew == rewards[k][i]
+    assert drawn[-1][1] != drawn[0][1] and drawn[-1][0] == drawn[0][0]  # a new draw; a fixed reference
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
@@ -132,6 +169,12 @@ def test_infos_of_a_past_step_stay_unchanged():
         (lambda: FFSMTrackVectorEnv(2).step(np.array([[0, 0, 0], [0, np.nan, 0]])), "sub-environment 1"),
         (lambda: FFSMTrackVectorEnv(2).reset(seed=[1, 2, 3]), "seed"),
         (lambda: FFSMTrackVectorEnv(2).reset(options={"speed": 1}), "unknown reset option"),
+        (lambda: FFSMTrackVectorEnv(2, scenarios=["constant"]), "scenarios must be a sequence of 2"),
+        (lambda: FFSMTrackVectorEnv(2, scenarios="constant"), "scenarios must be a sequence of 2"),
+        (lambda: FFSMTrackVectorEnv(2, scenarios=["constant", "sine"]), r"scenarios\[1\]: .*got 'sine'"),
+        (lambda: FFSMTrackVectorEnv(2, scenarios=["constant", ["x"]]), r"scenarios\[1\]: .*got \['x'\]"),
+        (lambda: FFSMTrackVectorEnv(2, scenarios=["constant"] * 2, scenario="constant"),
+         r"also pass \['scenario'\]"),
     ],
 )
 def test_bad_input(call, match):
