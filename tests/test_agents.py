@@ -680,6 +680,26 @@ def test_the_shipped_models_load_through_the_package():
     assert load_policy(env).config == load_policy(env, shipped_model("residual_ppo")).config
 
 
+ROOT = Path(__file__).parents[1]
+TRAINED_CONFIGS = sorted([*(ROOT / "agents" / "models").glob("*/config.json"),
+                          *(ROOT / "reports" / "residual" / "runs").glob("*/best/config.json")])
+
+
+@pytest.mark.parametrize("path", TRAINED_CONFIGS, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_shipped_and_archived_model_was_trained_with_the_committed_env_keywords(path):
+    """Each shipped model and each run the residual report reads has its id's committed recipe.
+
+    ``config.json`` is what training wrote; its env keywords (the base aside, which comes from the
+    id) must equal the ``env_kwargs`` of its id's section in ``agents/hyperparams/<algo>.yml``, so a
+    recipe changed without retraining, or a run trained with another file, fails here.
+    """
+    assert len(TRAINED_CONFIGS) >= 3
+    config = json.loads(path.read_text())
+    section = load_hyperparams(ROOT / "agents" / "hyperparams" / f"{config['algo']}.yml", config["env_id"],
+                               config["algo"])
+    assert {k: v for k, v in config["env_kwargs"].items() if k != "base"} == section["env_kwargs"]
+
+
 def test_the_tde_agent_is_gated_on_load_while_its_model_stays_as_training_wrote_it():
     """The noise gate is ``residual-ppo-tde``'s deployment setting, not an edit of its model.
 
