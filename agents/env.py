@@ -25,7 +25,7 @@ from baselines.registry import TUNED_BASE
 from ffsm_gym.checks import as_vector, check_at_most, check_nonnegative
 from ffsm_gym.env import FFSMTrackEnv
 from ffsm_gym.params import MAX_REPORTED
-from ffsm_gym.randomization import Randomization, scenario_kwargs
+from ffsm_gym.randomization import Randomization, scenario_kwargs, scenarios_kwargs
 
 #: The registered residual-agent ids and the controller under each residual (``FFSMResidualTuned-v0``,
 #: on TD-LnSMC with the tuned gains, exists once the tuned preset is committed, as that controller).
@@ -205,11 +205,7 @@ def residual_setup(base: str = "tdlnsmc", randomize: bool = True,
     """
     if isinstance(scenarios, str):
         scenarios = (scenarios,)
-    for i, name in enumerate(scenarios):
-        try:
-            scenario_kwargs(name)
-        except ValueError as exc:
-            raise ValueError(f"scenarios[{i}]: {exc}") from None
+    scenarios_kwargs(scenarios)
     known = {f.name for f in dataclasses.fields(ResidualConfig)}
     unknown = sorted(set(interface) - known)
     if unknown:

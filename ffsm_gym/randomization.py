@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Final
 
@@ -160,6 +161,21 @@ def scenario_kwargs(name: str) -> dict[str, Any]:
     if isinstance(name, str) and name in SCENARIOS:
         return {"scenario": name}
     raise ValueError(f"scenario must be one of {[*SCENARIOS, RANDOM_REFERENCE]}, got {name!r}")
+
+
+def scenarios_kwargs(names: Sequence[str]) -> list[dict[str, Any]]:
+    """The ``FFSMTrack-v0`` keywords of each scenario in ``names`` (:func:`scenario_kwargs` of each).
+
+    Raises:
+        ValueError: ``scenarios[i]: ...`` naming the index and the valid names for a bad name.
+    """
+    out = []
+    for i, name in enumerate(names):
+        try:
+            out.append(scenario_kwargs(name))
+        except ValueError as exc:
+            raise ValueError(f"scenarios[{i}]: {exc}") from None
+    return out
 
 
 def _pad(values: tuple[float, ...], n: int) -> tuple[float, ...]:

@@ -18,7 +18,7 @@ from gymnasium.vector.utils import batch_space
 from ffsm_gym import dynamics
 from ffsm_gym.checks import check_options, check_seed
 from ffsm_gym.env import FFSMTrackEnv
-from ffsm_gym.randomization import scenario_kwargs
+from ffsm_gym.randomization import scenarios_kwargs
 from ffsm_gym.scenarios import Scenario
 from ffsm_gym.task import (
     REWARD_TERMS,
@@ -60,11 +60,7 @@ def _templates(num_envs: int, scenarios: Sequence[str] | None,
         raise ValueError(f"scenarios must be a sequence of {num_envs} scenario names (one per "
                          f"sub-environment), got {scenarios!r}")
     by_name: dict[str, FFSMTrackEnv] = {}
-    for i, name in enumerate(scenarios):
-        try:
-            kwargs = scenario_kwargs(name)
-        except ValueError as exc:
-            raise ValueError(f"scenarios[{i}]: {exc}") from None
+    for name, kwargs in zip(scenarios, scenarios_kwargs(scenarios), strict=True):
         if name not in by_name:
             by_name[name] = FFSMTrackEnv(**kwargs, **env_kwargs)
     subs = [by_name[name] for name in scenarios]

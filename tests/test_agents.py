@@ -703,17 +703,14 @@ def test_every_shipped_and_archived_model_was_trained_with_the_committed_env_key
 def test_the_tde_agent_is_gated_on_load_while_its_model_stays_as_training_wrote_it():
     """The noise gate is ``residual-ppo-tde``'s deployment setting, not an edit of its model.
 
-    The shipped model's ``config.json`` is what training wrote (its env keywords are the committed
-    hyperparameter section's, plus the base, and it trained noise-free), so the bare loader gives the
+    The shipped model's ``config.json`` is what training wrote (it trained noise-free; that its env
+    keywords are the committed section's is the recipe-drift test's), so the bare loader gives the
     ungated training interface; the named policy adds the gate, and a caller's setting wins over it.
     """
     from agents.registry import LEARNED
 
     directory = shipped_model("residual_ppo_tde")
     config = json.loads((directory / "config.json").read_text())
-    section = load_hyperparams(Path(__file__).parents[1] / "agents" / "hyperparams" / "ppo.yml",
-                               "FFSMResidualTDE-v0")
-    assert {k: v for k, v in config["env_kwargs"].items() if k != "base"} == section["env_kwargs"]
     assert config["noise_std"] == 0.0 and "noise_gate" not in config["residual"]
     env = gym.make("FFSMTrack-v0", duration=DURATION)
     assert load_policy(env, directory).config.noise_gate == 0.0
