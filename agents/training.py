@@ -33,7 +33,7 @@ import yaml
 from agents.env import RESIDUAL_IDS, check_pairs, noise_levels, residual_setup
 from agents.files import read_config, save_agent
 from agents.policy import algorithm_class
-from ffsm_gym.randomization import VALIDATION_SEED, Randomization
+from ffsm_gym.randomization import RANDOM_REFERENCE, VALIDATION_SEED, Randomization, ReferenceRandomization
 
 #: The default env id (the residual on TD-LnSMC).
 ENV_ID: Final = "FFSMResidual-v0"
@@ -171,6 +171,8 @@ def run_config(settings: TrainSettings, params: dict[str, Any], hyperparams: Pat
         "residual": dataclasses.asdict(residual),
         "scenarios": list(scenarios),
         "randomization": dataclasses.asdict(Randomization()) if "randomization" in physics else None,
+        "reference_randomization": (dataclasses.asdict(ReferenceRandomization())
+                                    if RANDOM_REFERENCE in scenarios else None),
         "noise_std": physics["noise_std"],
         "hyper": {k: v for k, v in params.items() if k not in META_KEYS},
         "policy": params.get("policy", "MlpPolicy"),
@@ -185,6 +187,28 @@ def run_config(settings: TrainSettings, params: dict[str, Any], hyperparams: Pat
         "versions": {"python": platform.python_version(), "torch": torch.__version__,
                      "stable_baselines3": stable_baselines3.__version__, "numpy": np.__version__},
     }
+
+
+def check_recorded_ranges(config: dict[str, Any], where: str | Path) -> None:
+    """Check that a run's recorded draw ranges are the defaults its environments are built from.
+
+    A run's ``env_kwargs`` name the randomization (``randomize``, ``random-reference``), and
+    :func:`~agents.env.residual_setup` builds ``Randomization()`` and ``ReferenceRandomization()``
+    from today's defaults; ``config.json`` records the ranges they had when the run started
+    (``randomization``, ``reference_randomization``; absent or ``None``: not drawn, or not recorded).
+
+    Raises:
+        ValueError: naming ``where``, the field and both ranges if the defaults have changed since (a
+            resumed run would silently train on another distribution than its record says).
+    """
+    defaults = {"randomization": Randomization(), "reference_randomization": ReferenceRandomization()}
+    for key, ranges in defaults.items():
+        recorded = json.loads(json.dumps(config.get(key)))  # tuples as written: lists
+        current = json.loads(json.dumps(dataclasses.asdict(ranges)))
+        if recorded is not None and recorded != current:
+            raise ValueError(f"{where}: config.json's {key} {recorded} is not {type(ranges).__name__}()'s "
+                             f"defaults {current}, which this code would draw from; use the code the run "
+                             f"was trained with")
 
 
 def resume_state(train_env: Any) -> dict[str, Any]:
@@ -396,6 +420,7 @@ def train(settings: TrainSettings) -> Path:
         raise ValueError(f"seed must be non-negative, got {settings.seed}")
     if settings.resume is not None:
         config = read_config(settings.resume)
+        check_recorded_ranges(config, settings.resume)
         done = int(config.get("num_timesteps", 0))
         if settings.timesteps is not None:
             config["timesteps"] = int(settings.timesteps)

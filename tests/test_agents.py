@@ -21,11 +21,11 @@ from agents import ResidualConfig, ResidualTrackEnv, load_policy, shipped_model 
 from agents.core import REWARD_TERMS, ResidualCore  # noqa: E402
 from agents.env import residual_setup  # noqa: E402
 from agents.policy import ResidualPolicy  # noqa: E402
-from agents.training import TrainSettings, load_hyperparams, train  # noqa: E402
+from agents.training import TrainSettings, check_recorded_ranges, load_hyperparams, run_config, train  # noqa: E402
 from agents.vec_env import ResidualVecEnv  # noqa: E402
 from baselines import make_controller  # noqa: E402
 from ffsm_gym.params import IDEAL_PLANT  # noqa: E402
-from ffsm_gym.randomization import scenario_kwargs  # noqa: E402
+from ffsm_gym.randomization import Randomization, scenario_kwargs  # noqa: E402
 
 DURATION = 0.3  # s: 300 physics steps, 30 agent steps
 TINY_HP = ("FFSMResidual-v0:\n  n_envs: 2\n  n_timesteps: {steps}\n  policy: MlpPolicy\n  n_steps: 64\n"
@@ -508,6 +508,40 @@ def test_validation_episodes_sets_the_selection_set_and_leaves_training_alone(ti
         train(TrainSettings(resume=checkpoint, timesteps=512, progress_bar=False))
 
 
+def test_a_run_records_its_draw_ranges_and_a_resume_refuses_ranges_the_code_does_not_draw(tiny_run, tmp_path):
+    """``config.json`` records the ranges its env keywords name; a resume drawing from others stops.
+
+    The env keywords name the draws (``randomize``, ``random-reference``) and the environments are
+    built from today's defaults, so a default changed since the run started would silently give a
+    resumed run another distribution than its record. Planted here as a changed record.
+    """
+    import math
+    import shutil
+
+    config = json.loads((tiny_run / "final" / "config.json").read_text())
+    assert config["randomization"] == json.loads(json.dumps(dataclasses.asdict(Randomization())))
+    assert config["reference_randomization"] is None  # the paper's references only
+    params = {"env_kwargs": {"randomize": True, "scenarios": ["constant", "random-reference"]}}
+    drawn = run_config(TrainSettings(), params, tmp_path / "ppo.yml")["reference_randomization"]
+    # the ranges docs/residual_agent.md gives ("Training on random references")
+    expected = {"offset": (-math.pi / 3, math.pi / 3), "amplitude": (0.0, 0.9), "frequency": (0.2, 2.0),
+                "phase": (0.0, 2 * math.pi), "start_error": (-0.8, 0.8)}
+    assert drawn.keys() == expected.keys()
+    for name, (low, high) in expected.items():
+        np.testing.assert_allclose(drawn[name], [low, high], rtol=1e-15, err_msg=name)
+    check_recorded_ranges({"randomization": config["randomization"], "reference_randomization": drawn}, "ok")
+
+    checkpoint = sorted((tiny_run / "checkpoints").glob("step_*"))[-1]
+    for key, changed in (("randomization", {**config["randomization"], "amplitude": [0.0, 30.0]}),
+                         ("reference_randomization", {**expected, "frequency": [0.2, 3.0]})):
+        copy = tmp_path / key / "run" / "checkpoints" / checkpoint.name
+        shutil.copytree(checkpoint, copy)
+        (copy / "config.json").write_text(json.dumps({**config, key: changed}))
+        message = f"{copy}: config.json's {key} .* is not .*Randomization\\(\\)'s"
+        with pytest.raises(ValueError, match=message):
+            train(TrainSettings(resume=copy, timesteps=512, progress_bar=False))
+
+
 @pytest.mark.parametrize("learning_rate", [None, "lin_1e-3"])
 def test_resume_from_a_checkpoint_equals_the_uninterrupted_run(tmp_path, learning_rate):
     """Three rollouts straight through, or one, a checkpoint, a new process-like resume, two more.
@@ -690,14 +724,16 @@ def test_every_shipped_and_archived_model_was_trained_with_the_committed_env_key
     """Each shipped model and each run the residual report reads has its id's committed recipe.
 
     ``config.json`` is what training wrote; its env keywords (the base aside, which comes from the
-    id) must equal the ``env_kwargs`` of its id's section in ``agents/hyperparams/<algo>.yml``, so a
-    recipe changed without retraining, or a run trained with another file, fails here.
+    id) must equal the ``env_kwargs`` of its id's section in ``agents/hyperparams/<algo>.yml``, and
+    the draw ranges it recorded must be today's defaults, so a recipe or a default range changed
+    without retraining, or a run trained with another file, fails here.
     """
     assert len(TRAINED_CONFIGS) >= 3
     config = json.loads(path.read_text())
     section = load_hyperparams(ROOT / "agents" / "hyperparams" / f"{config['algo']}.yml", config["env_id"],
                                config["algo"])
     assert {k: v for k, v in config["env_kwargs"].items() if k != "base"} == section["env_kwargs"]
+    check_recorded_ranges(config, path)  # and the draw ranges it recorded are still the defaults
 
 
 def test_the_tde_agent_is_gated_on_load_while_its_model_stays_as_training_wrote_it():
