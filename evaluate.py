@@ -124,8 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="episodes per policy (per sweep point; tuning: of the tuning set), seeded "
                         "seed + j (default: 1; --sweep default 3, quick 1; --tune 32)")
     p.add_argument("--seed", type=nonnegative_int, default=None,
-                   help="seed of episode 0 (default: the case's: 0 for the paper's cases, 900000 for "
-                        "randomized)")
+                   help="seed of episode 0 (default: the case's: 0 for the paper's cases, "
+                        f"{CASES['randomized'].default_seed} for randomized)")
     p.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY:VALUE",
                    help="env keywords on top of the case's, values read as Python literals (rl-zoo3's "
                         "syntax), e.g. --env-kwargs payload:True noise_std:0.01")

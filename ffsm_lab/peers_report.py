@@ -267,7 +267,8 @@ def _readme(results: Mapping[str, list[Evaluation]], grid: Sequence[GridRow], fi
         "## Findings (generated from the data)", "", *findings(results), "",
     ]
     titles = {"time-varying": "Nominal time-varying case (the paper's)", "constant": "Constant case",
-              "randomized": f"{counts['randomized']} held-out randomized episodes (seeds from 900000)",
+              "randomized": f"{counts['randomized']} held-out randomized episodes "
+                            f"(seeds from {CASES['randomized'].default_seed})",
               "noise-0.01": f"Measurement noise std 0.01, {counts['noise-0.01']} episodes",
               "noise-0.05": f"Measurement noise std 0.05, {counts['noise-0.05']} episodes"}
     for case, evs in results.items():

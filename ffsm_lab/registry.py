@@ -180,7 +180,8 @@ CASES: Final[dict[str, EvalCase]] = {c.name: c for c in (
     EvalCase("noise-0.05", "time-varying, table 2 gains, measurement noise std 0.05 (rad, rad/s)",
              env_items=(("noise_std", 0.05),)),
     EvalCase("randomized", "time-varying, disturbance and model mismatch drawn per episode from the "
-             "training distribution (Randomization() defaults), held-out seeds from 900000; table 2 gains",
+             f"training distribution (Randomization() defaults), held-out seeds from {HELD_OUT_SEED}; "
+             "table 2 gains",
              env_items=(("randomization", Randomization()),), default_seed=HELD_OUT_SEED),
 )}
 

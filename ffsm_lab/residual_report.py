@@ -53,7 +53,8 @@ def _with_phases(name: str, label: str, base: BaseCase) -> EvalCase:
     ``base`` is the paper's time-varying case with one condition changed; each coordinate's phase is
     drawn uniformly in ``[0, 2 pi)`` from the episode's seed, held out (from :data:`HELD_OUT_SEED`).
     """
-    return EvalCase(name, label + "; disturbance phases drawn per episode (held-out seeds from 900000)",
+    phases = f"; disturbance phases drawn per episode (held-out seeds from {HELD_OUT_SEED})"
+    return EvalCase(name, label + phases,
                     env_items=tuple(base.env_kwargs().items()), default_seed=HELD_OUT_SEED)
 
 
@@ -88,7 +89,7 @@ def _reference_label(scenario: Scenario) -> str:
     family = "inside" if ranges.contains(scenario) else "outside"
     return (f"a reference no agent was trained on ([{terms}] rad; {family} the random-reference training "
             "ranges), table 2 gains, disturbance and model mismatch drawn per episode as in training "
-            "(held-out seeds from 900000)")
+            f"(held-out seeds from {HELD_OUT_SEED})")
 
 
 #: Cases outside the training distribution (payload, disturbances beyond its ranges): each once at the

@@ -432,3 +432,14 @@ def test_each_unseen_reference_case_is_a_reference_no_shipped_agent_was_trained_
         assert env.episode_conditions == randomized.episode_conditions  # the same draw from the same seed
     env.reset(seed=900002)
     assert env.episode_conditions != randomized.episode_conditions
+
+
+@pytest.mark.parametrize("name", [*rr.CASES, *rr.OOD_CASES])
+def test_a_case_label_that_names_its_seeds_names_the_seeds_it_runs(name):
+    """A label's "seeds from N" is the case's own first seed (a label written apart from it can drift)."""
+    import re
+
+    case = rr.case(name)
+    named = re.findall(r"seeds from (\d+)", case.label)
+    assert named in ([], [str(case.default_seed)])
+    assert named or case.default_seed == 0  # a case on held-out seeds says so
