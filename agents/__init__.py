@@ -8,7 +8,15 @@ from gymnasium.envs.registration import register
 from gymnasium.envs.registration import registry as gym_registry
 
 from agents.core import REWARD_TERMS, ResidualCore, base_controller
-from agents.env import RESIDUAL_IDS, RESIDUAL_PRESETS, ResidualTrackEnv, make_residual_env, residual_setup
+from agents.env import (
+    ADAPTIVE_IDS,
+    AGENT_IDS,
+    RESIDUAL_IDS,
+    RESIDUAL_PRESETS,
+    ResidualTrackEnv,
+    make_residual_env,
+    residual_setup,
+)
 from agents.interface import (
     DEPLOYMENT_FIELDS,
     OBSERVATION_FIELDS,
@@ -23,8 +31,13 @@ for _id, _base in RESIDUAL_IDS.items():
     if _id not in gym_registry:
         _pinned = {"gains_preset": RESIDUAL_PRESETS[_id]} if _id in RESIDUAL_PRESETS else {}
         register(id=_id, entry_point="agents.env:make_residual_env", kwargs={"base": _base, **_pinned})
+for _id, _base in ADAPTIVE_IDS.items():
+    if _id not in gym_registry:
+        register(id=_id, entry_point="agents.adaptive:make_adaptive_env", kwargs={"base": _base})
 
 __all__ = [
+    "ADAPTIVE_IDS",
+    "AGENT_IDS",
     "DEPLOYMENT_FIELDS",
     "RESIDUAL_IDS",
     "RESIDUAL_PRESETS",

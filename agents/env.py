@@ -23,8 +23,9 @@ from agents.core import ResidualCore, base_controller
 from agents.interface import ResidualConfig, observation_size
 from baselines import CONTROLLERS
 from baselines.gains import TUNED_IDEAL, TDLnSMCGains
-from baselines.registry import TUNED_BASE
+from baselines.registry import TUNED_BASE, TUNED_TDE
 from ffsm_gym.checks import as_vector, check_at_most, check_nonnegative
+from ffsm_gym.deployment import DeploymentRandomization
 from ffsm_gym.env import FFSMTrackEnv
 from ffsm_gym.params import MAX_REPORTED
 from ffsm_gym.randomization import Randomization, scenario_kwargs, scenarios_kwargs
@@ -34,6 +35,11 @@ from ffsm_gym.randomization import Randomization, scenario_kwargs, scenarios_kwa
 RESIDUAL_IDS: Final = {"FFSMResidual-v0": "tdlnsmc", "FFSMResidualTDE-v0": "tdlnsmc-tde",
                        **({"FFSMResidualTuned-v0": TUNED_BASE}
                           if TUNED_BASE in CONTROLLERS and TUNED_IDEAL in TDLnSMCGains.presets() else {})}
+#: The adaptive agent's registered id and the controller it schedules (the TDE peer tuned on the mix,
+#: once its preset is committed); its entry point is :func:`agents.adaptive.make_adaptive_env`.
+ADAPTIVE_IDS: Final = {"FFSMAdaptive-v0": TUNED_TDE} if TUNED_TDE in CONTROLLERS else {}
+#: Every registered id of the agents' tasks and its base controller: what ``train.py`` trains.
+AGENT_IDS: Final = {**RESIDUAL_IDS, **ADAPTIVE_IDS}
 #: The gain preset each id pins under its base (:attr:`ResidualConfig.gains_preset`): the residual on
 #: the tuned gains was trained on the noise-free tuning's gains, now the ``tuned-ideal`` preset, while
 #: ``tdlnsmc-tuned``'s own preset ``tuned`` is re-tuned on the deployment mix. A saved model of a
@@ -202,6 +208,7 @@ def check_pairs(name: str, count: int, scenarios: Sequence[str], levels: Sequenc
 
 def residual_setup(base: str = "tdlnsmc", randomize: bool = True,
                    scenarios: Sequence[str] = ("time-varying",), noise_std: float | Sequence[float] = 0.0,
+                   deployment: bool = False, duration: float | None = None,
                    **interface: Any) -> tuple[ResidualConfig, dict[str, Any], tuple[str, ...]]:
     """The residual agent's task from the keywords of a registered id (and of ``env_kwargs`` in the YAML).
 
@@ -212,6 +219,9 @@ def residual_setup(base: str = "tdlnsmc", randomize: bool = True,
             paper's, or ``"random-reference"`` (:data:`~ffsm_gym.randomization.RANDOM_REFERENCE`, a
             reference and start drawn per episode). A name given twice gets twice the share.
         noise_std: measurement noise std [rad, rad/s], or several levels (:func:`noise_levels`).
+        deployment: draw the sensors and actuators per episode from the deployment mix
+            (:class:`~ffsm_gym.deployment.DeploymentRandomization` defaults; not with ``noise_std``).
+        duration: the episode's length [s] (``None``: the env's, 20 s).
         **interface: further fields of :class:`ResidualConfig`.
 
     Returns:
@@ -228,14 +238,23 @@ def residual_setup(base: str = "tdlnsmc", randomize: bool = True,
     unknown = sorted(set(interface) - known)
     if unknown:
         raise ValueError(f"unknown residual env keyword(s) {unknown}; valid: base, randomize, scenarios, "
-                         f"noise_std, {', '.join(sorted(known - {'base'}))}")
+                         f"noise_std, deployment, duration, {', '.join(sorted(known - {'base'}))}")
+    if not isinstance(deployment, bool):
+        raise ValueError(f"deployment must be a bool, got {deployment!r}")
     if base not in CONTROLLERS:
         raise ValueError(f"unknown base controller {base!r}; valid: {list(CONTROLLERS)}")
     config = ResidualConfig(base=base, **interface)
     levels = noise_levels(noise_std)
     env_kwargs: dict[str, Any] = {"noise_std": levels[0] if len(levels) == 1 else levels}
+    if deployment:
+        if levels != (0.0,):
+            raise ValueError(f"deployment=True draws the sensors' noise per episode; do not also pass "
+                             f"noise_std={noise_std!r}")
+        env_kwargs = {"noise_std": 0.0, "deployment": DeploymentRandomization()}
     if randomize:
         env_kwargs["randomization"] = Randomization()
+    if duration is not None:
+        env_kwargs["duration"] = duration
     return config, env_kwargs, tuple(scenarios)
 
 

@@ -1,25 +1,12 @@
 r"""The residual agent's interface to the plant: its settings, its observation and its reward weights.
 
 A sliding-mode controller (``base``, TD-LnSMC by default) runs at every 1 ms physics step; the agent
-acts every ``period`` steps. Its action ``a = [b, c]`` (each in ``[-1, 1]^n``) sets, for the period,
-
-- a held residual torque ``residual_limit * b`` [N m], or, with ``residual_space = "acceleration"``
-  (a **choice**: the issue's "residual expressed through the nominal mass matrix"), a held residual
-  acceleration ``accel_limit * b`` [rad/s^2] applied at every physics step as the torque
-  ``M(q) accel_limit b`` (the nominal mass matrix at the measured ``q`` of that step), so that "more
-  gain on ``S``" is a linear map of the observation; and
-- with ``gain_limit > 0``, extra gain on the base controller's sliding variable: at every physics step
-  the residual adds ``-M(q) (g * k_reach * S)`` (the nominal mass matrix at the measured ``q``, the
-  base's reaching gain ``k_reach`` and its sliding variable ``S`` of that step), with
-  ``g_j = gain_limit * c_j`` for ``c_j >= 0`` and ``g_j = c_j`` below (so the total reaching gain
-  ``k_reach (1 + g_j)`` stays non-negative). It is what "raise a gain" does, chosen by the agent
-  every period and applied at the 1 ms rate.
-
-Both are added to the controller's torque; the plant saturates the sum once (the controllers do not
-clip). Without ``gain_limit`` the action is ``b`` alone.
+acts every ``period`` steps. Its action ``b`` (in ``[-1, 1]^n``) is a residual torque
+``residual_limit * b`` [N m] held over the period and added to the controller's torque; the plant
+saturates the sum once (the controllers do not clip).
 
 Agent observation (float32, :func:`observation_size`: ``9 n + 2 (n - 1)`` = 31 for the 2-link chain,
-``n`` more with a gain action, ``2 n`` fewer without the estimate),
+``2 n`` fewer without the estimate),
 in the order of :data:`OBSERVATION_FIELDS` (:func:`observation_fields` for a given config):
 
 =========================  =====================================================  ======================
@@ -29,7 +16,7 @@ field                      meaning                                              
 ``edot``                   measured rate error ``qdot - qr_dot``                  ``rate_scale`` rad/s
 ``S``                      the base controller's sliding variable                 ``surface_scale``
 ``tau_base``               the base controller's torque about to be applied       torque limit
-``a_prev``                 the agent's previous action (``n`` or ``2 n`` wide)    1
+``a_prev``                 the agent's previous action                            1
 ``e_prev``                 ``e`` at the previous agent step (a trend)             ``error_scale`` rad
 ``d``                      time-delay estimate of the lumped uncertainty,         ``estimate_scale`` N m
                            averaged over the last agent period
@@ -49,8 +36,8 @@ applied.
 With ``observe_estimate = False`` (a **choice**) the fields ``d`` and ``d_prev`` are left out
 (``2 n`` fewer entries).
 
-With ``noise_gate = sigma_g > 0`` (a **choice**, for measurement noise) the residual (torque and gain
-action alike) is multiplied, over each agent period, by
+With ``noise_gate = sigma_g > 0`` (a **choice**, for measurement noise) the residual is multiplied,
+over each agent period, by
 
 .. math::
 
@@ -97,23 +84,10 @@ agent tracks better, and free of the initial transient both share; the others pe
 size, its change, and the applied torque's total variation beyond the shadow's (the chattering the
 comparison limits). With ``relative = False`` the shadow is absent and ``e^b = 0``, ``tau^b`` constant.
 
-With ``episode_scales = True`` (a **choice**: the issue's "normalization of the reward by TD-LnSMC's own
-errors on the same episode") the two error terms are weighted, joint by joint and step by step, by the
-shadow's running integrals ``N_{sq,j}(k) = dt \sum_{i \le k} (e^b_{i,j})^2`` and
-``N_{abs,j}(k) = dt \sum_{i \le k} |e^b_{i,j}|`` of the episode so far, and summed (not averaged)
-over the period:
-
-.. math::
-
-    r_{track} = \sum_{k=1}^{K} \sum_j \Big( w_{sq} \, dt \frac{(e^b_{k,j})^2 - e_{k,j}^2}
-        {\max(N_{sq,j}(k), 1\,\mathrm{s}\; s_{sq,j}^2)}
-        + w_{abs} \, dt \frac{|e^b_{k,j}| - |e_{k,j}|}{\max(N_{abs,j}(k), 1\,\mathrm{s}\; s_{abs,j})} \Big).
-
-Once the shared initial transient has passed, ``N`` is close to the shadow's whole-episode ISE and
-IAE, so an episode's tracking return is close to ``w_sq sum_j (1 - ISE_j / ISE^b_j) + w_abs sum_j
-(1 - IAE_j / IAE^b_j)``: the per-joint ratios the comparison scores, each joint on its own level and
-each episode on its own (a large-transient episode weighs no more than a calm one). The floors
-(``1 s`` times the fixed scales) bind only in the first steps, before the shadow has any error.
+Options tried and retired (a residual acceleration through the nominal mass matrix, a gain action on
+``S``, a reward normalized by the shadow's running errors of the episode) are recorded, with the
+commit that last held them, in ``docs/residual_agent.md``; a saved configuration may still name them
+at their retired defaults (:data:`RETIRED_FIELDS`).
 How the settings were chosen: ``docs/residual_agent.md``.
 """
 
@@ -130,8 +104,21 @@ from ffsm_gym.checks import check_nonnegative, check_positive
 #: The agent observation's fields, in order (widths: ``n`` each, the last two ``n - 1``).
 OBSERVATION_FIELDS: Final = ("e", "edot", "S", "tau_base", "a_prev", "e_prev", "d", "d_prev", "qr_ddot",
                              "cos_q", "sin_q")
-#: The values of :attr:`ResidualConfig.residual_space`: what the action ``b`` is a residual of.
-RESIDUAL_SPACES: Final = ("torque", "acceleration")
+#: The adaptive agent's context fields, after :data:`OBSERVATION_FIELDS` with a schedule (widths: the
+#: schedule's, 1, ``n``, 1): the filtered log multipliers over ``ln(schedule_range)``, the measured noise
+#: level of the episode so far over ``error_scale``, the period's mean ``|e|`` over ``error_scale``,
+#: and the period's command change ``sum_k sum_j |c_k - c_{k-1}|`` (normalized torques).
+CONTEXT_FIELDS: Final = ("gains", "noise", "e_abs", "change")
+#: The law parameters a schedule may scale (``baselines.laws.LawSpec`` fields; ``tde_alpha`` is the
+#: estimate's filter coefficient ``dt / (T_f + dt)``, so its multiplier is about ``1 /`` that of ``T_f``).
+SCHEDULABLE: Final = ("k1", "k2", "beta", "k_reach", "tde_alpha", "tde_bound")
+#: Fields of retired options and the value that meant "off": a saved configuration (``config.json``) may
+#: hold them at that value (:meth:`ResidualConfig.from_saved`). The last commit with the options:
+#: :data:`RETIRED_AT`.
+RETIRED_FIELDS: Final = {"residual_space": "torque", "accel_limit": 1.0, "gain_limit": 0.0,
+                         "episode_scales": False}
+#: The last commit that held the retired options (``git checkout`` it to load a model that used them).
+RETIRED_AT: Final = "d803707"
 #: The :class:`ResidualConfig` fields a trained model may take other values of at deployment
 #: (:meth:`ResidualConfig.deployed`): the noise gate's, which do not act on a noise-free plant.
 DEPLOYMENT_FIELDS: Final = ("noise_gate", "noise_floor")
@@ -142,14 +129,7 @@ class ResidualConfig:
     """Settings of the residual agent's interface to the plant (not of the learning algorithm)."""
 
     period: int = 10  #: [physics steps] the agent acts every ``period * dt`` (10 ms at 1 ms)
-    residual_limit: float = 50.0  #: [N m] residual torque at action +/-1, every joint (torque space)
-    #: **choice**: ``"torque"`` (the residual is ``residual_limit * b``) or ``"acceleration"`` (it is
-    #: ``M(q) accel_limit b``; ``residual_limit`` is then unused)
-    residual_space: str = "torque"
-    #: [rad/s^2] residual acceleration at action +/-1, per joint (a float: every joint; acceleration space)
-    accel_limit: float | tuple[float, ...] = 1.0
-    #: [-] the most extra reaching gain on ``S``, as a multiple of the base's (0: no gain action)
-    gain_limit: float = 0.0
+    residual_limit: float = 50.0  #: [N m] residual torque at action +/-1, every joint
     base: str = "tdlnsmc"  #: the controller underneath (a name of :data:`baselines.CONTROLLERS`)
     #: its gain preset ("paper-high", "paper-low", ...); ``None``: the base's own (``tdlnsmc-tuned``:
     #: ``"tuned"``; the paper's controllers and ``tdlnsmc-tde``: ``"paper-high"``). ``FFSMResidualTuned-v0``
@@ -171,9 +151,6 @@ class ResidualConfig:
     w_variation: float = 0.5
     #: reward relative to the base controller on a shadow plant (see the module docstring)
     relative: bool = True
-    #: **choice**: weigh each joint's error terms by the shadow's own running ISE and IAE of the
-    #: episode instead of the fixed ``sq_scale``/``abs_scale`` (see the module docstring; needs ``relative``)
-    episode_scales: bool = False
     #: **choice**: observe ``e``, ``edot``, ``S`` and ``e_prev`` as their means over the agent period's
     #: measurements instead of the last sample (see the module docstring)
     period_means: bool = False
@@ -184,6 +161,20 @@ class ResidualConfig:
     noise_gate: float = 0.0
     #: **choice**: [rad] the estimated noise level ``sigma_0`` below which the gate stays exactly open
     noise_floor: float = 0.001
+    #: the base law's parameters the action schedules (names of :data:`SCHEDULABLE`; empty: none). The
+    #: first ``len(schedule)`` action entries set their multipliers (see "Gain schedule" above)
+    schedule: tuple[str, ...] = ()
+    schedule_range: float = 4.0  #: **choice**: [-] the multiplier at action +/-1 (``range^a``)
+    #: **choice**: [-] the log multipliers' first-order filter coefficient per agent period, in ``(0, 1]``
+    schedule_filter: float = 0.5
+    #: the action ends with the held torque residual (``n`` entries); ``False``: the schedule alone
+    torque_residual: bool = True
+    #: the reward is the evaluation score's decomposition against the base alone on the same episode,
+    #: with the torque-variation limit ``tv_limit`` as a penalty beyond it (see "Score reward"; needs
+    #: ``relative=False``: the base's episode runs ahead, not beside)
+    score_reward: bool = False
+    #: **choice**: [-] the score reward's torque-variation limit, a multiple of the base's on the episode
+    tv_limit: float = 1.0
 
     def __post_init__(self) -> None:
         if isinstance(self.period, bool) or not isinstance(self.period, int | np.integer) or self.period < 1:
@@ -193,12 +184,9 @@ class ResidualConfig:
         preset = self.gains_preset
         if preset is not None and (not isinstance(preset, str) or not preset):
             raise ValueError(f"gains_preset must be a preset name or None, got {self.gains_preset!r}")
-        if self.residual_space not in RESIDUAL_SPACES:
-            raise ValueError(f"residual_space must be one of {list(RESIDUAL_SPACES)}, "
-                             f"got {self.residual_space!r}")
         for name in ("residual_limit", "error_scale", "rate_scale", "surface_scale", "estimate_scale"):
             object.__setattr__(self, name, check_positive(name, getattr(self, name)))
-        for name in ("sq_scale", "abs_scale", "accel_limit"):
+        for name in ("sq_scale", "abs_scale"):
             value = getattr(self, name)
             if isinstance(value, list | tuple):
                 value = tuple(check_positive(f"{name}[{i}]", v) for i, v in enumerate(value))
@@ -207,14 +195,34 @@ class ResidualConfig:
             object.__setattr__(self, name, value)
         for name in ("w_sq", "w_abs", "w_residual", "w_change", "w_variation"):
             object.__setattr__(self, name, check_nonnegative(name, getattr(self, name)))
-        for name in ("relative", "episode_scales", "period_means", "observe_estimate"):
+        for name in ("relative", "period_means", "observe_estimate", "torque_residual", "score_reward"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
-        if self.episode_scales and not self.relative:
-            raise ValueError("episode_scales=True needs relative=True: it divides by the shadow's errors")
-        object.__setattr__(self, "gain_limit", check_nonnegative("gain_limit", self.gain_limit))
         for name in ("noise_gate", "noise_floor"):
             object.__setattr__(self, name, check_nonnegative(name, getattr(self, name)))
+        self._check_schedule()
+        if self.score_reward and self.relative:
+            raise ValueError("score_reward=True needs relative=False: the base's episode runs ahead of the "
+                             "agent's, not beside it")
+
+    def _check_schedule(self) -> None:
+        """Validate (and normalize) the schedule's fields."""
+        schedule = self.schedule
+        if isinstance(schedule, str) or not isinstance(schedule, list | tuple) \
+                or any(name not in SCHEDULABLE for name in schedule) or len(set(schedule)) != len(schedule):
+            raise ValueError(f"schedule must list distinct names of {list(SCHEDULABLE)}, got {schedule!r}")
+        object.__setattr__(self, "schedule", tuple(schedule))
+        if not schedule and not self.torque_residual:
+            raise ValueError("torque_residual=False needs a schedule: the action would be empty")
+        range_ = check_positive("schedule_range", self.schedule_range)
+        if range_ <= 1.0:
+            raise ValueError(f"schedule_range must be above 1, got {self.schedule_range!r}")
+        object.__setattr__(self, "schedule_range", range_)
+        filt = check_positive("schedule_filter", self.schedule_filter)
+        if filt > 1.0:
+            raise ValueError(f"schedule_filter must be in (0, 1], got {self.schedule_filter!r}")
+        object.__setattr__(self, "schedule_filter", filt)
+        object.__setattr__(self, "tv_limit", check_positive("tv_limit", self.tv_limit))
 
     def deployed(self, settings: Mapping[str, Any] | None) -> ResidualConfig:
         """This config with deployment-only ``settings`` (a name of :data:`DEPLOYMENT_FIELDS` -> value).
@@ -231,8 +239,27 @@ class ResidualConfig:
         return replace(self, **settings) if settings else self
 
     def action_size(self, n: int) -> int:
-        """Length of the agent action for ``n`` coordinates: ``n``, or ``2 n`` with a gain action."""
-        return 2 * n if self.gain_limit > 0 else n
+        """Length of the agent action for ``n`` coordinates: the schedule's, then ``n`` for the residual."""
+        return len(self.schedule) + (n if self.torque_residual else 0)
+
+    @classmethod
+    def from_saved(cls, fields: Mapping[str, Any]) -> ResidualConfig:
+        """The config a saved ``config.json`` records (its ``residual`` section).
+
+        Fields of retired options are accepted at their retired defaults (:data:`RETIRED_FIELDS`) and
+        dropped.
+
+        Raises:
+            ValueError: naming a retired option set to another value (the model needs the code of
+                :data:`RETIRED_AT`), or, as the constructor, a bad field.
+        """
+        fields = dict(fields)
+        for name, off in RETIRED_FIELDS.items():
+            value = fields.pop(name, off)
+            if value != off:
+                raise ValueError(f"{name}={value!r}: this option was retired (tried and not taken); load "
+                                 f"the model with the code of commit {RETIRED_AT}")
+        return cls(**fields)
 
     @classmethod
     def from_seconds(cls, agent_dt: float, dt: float, **kwargs: Any) -> ResidualConfig:
@@ -249,14 +276,21 @@ class ResidualConfig:
 
 
 def observation_fields(config: ResidualConfig | None = None) -> tuple[str, ...]:
-    """The observation's fields for ``config``, in order: :data:`OBSERVATION_FIELDS` less those left out."""
+    """The observation's fields for ``config``, in order.
+
+    :data:`OBSERVATION_FIELDS` less those left out, then, with a schedule, the :data:`CONTEXT_FIELDS`.
+    """
+    fields = OBSERVATION_FIELDS
     if config is not None and not config.observe_estimate:
-        return tuple(f for f in OBSERVATION_FIELDS if f not in ("d", "d_prev"))
-    return OBSERVATION_FIELDS
+        fields = tuple(f for f in fields if f not in ("d", "d_prev"))
+    if config is not None and config.schedule:
+        fields = fields + CONTEXT_FIELDS
+    return fields
 
 
 def observation_size(n: int, config: ResidualConfig | None = None) -> int:
     """Length of the agent observation for ``n`` coordinates (``a_prev`` is an action wide)."""
     action = n if config is None else config.action_size(n)
     estimate = 0 if config is not None and not config.observe_estimate else 2 * n
-    return 6 * n + estimate + action + 2 * (n - 1)
+    context = len(config.schedule) + n + 2 if config is not None and config.schedule else 0
+    return 6 * n + estimate + action + 2 * (n - 1) + context

@@ -164,7 +164,7 @@ def load_policy(env: Any, directory: str | Path | None = None,
     directory = shipped_model() if directory is None else agent_directory(directory)
     config = read_config(directory)
     try:
-        residual = ResidualConfig(**config["residual"])
+        residual = ResidualConfig.from_saved(config["residual"])
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{directory / 'config.json'}: bad 'residual' section: {exc}") from None
     residual = pinned_config(residual, config.get("env_id"))  # the preset its env id trained on

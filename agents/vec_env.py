@@ -1,7 +1,8 @@
 """The residual agent's training env for Stable-Baselines3: ``N`` plants stepped as one batch.
 
 :class:`ResidualVecEnv` is an SB3 ``VecEnv`` over :class:`ffsm_gym.vector.FFSMTrackVectorEnv` with
-the loop of :class:`agents.core.ResidualCore`: one SB3 step is one agent period for every plant.
+the loop of :class:`agents.core.ResidualCore`: one SB3 step is one agent period for every plant, in
+one compiled call (:meth:`agents.core.ResidualCore.period_compiled`).
 A plant whose episode ends during a period is reset at the end of that period (SB3's same-step
 autoreset), with ``infos[i]["terminal_observation"]`` and ``infos[i]["TimeLimit.truncated"]``.
 """
@@ -19,6 +20,8 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 from agents.core import ResidualCore, base_controller
 from agents.env import check_pairs, noise_levels
 from agents.interface import ResidualConfig, observation_size
+from ffsm_gym.metrics import tracking_metrics
+from ffsm_gym.scenarios import reference
 from ffsm_gym.vector import FFSMTrackVectorEnv
 
 
@@ -31,15 +34,12 @@ def default_groups(num_envs: int, n_scenarios: int, n_noise: int = 1) -> list[in
     return [i % n_scenarios + n_scenarios * ((i // n_scenarios) % n_noise) for i in range(num_envs)]
 
 
-class ScenarioMix:
-    """Batched plants of several scenarios and noise levels behind one batch.
+def training_plants(num_envs: int, scenarios: Sequence[str], group_of: Sequence[int] | None = None,
+                    noise_std: float | Sequence[float] = 0.0, **env_kwargs: Any) -> FFSMTrackVectorEnv:
+    """Batched plants of several scenarios and noise levels, stepped as one batch.
 
     Sub-env ``i`` is in group ``group_of[i]`` (default :func:`default_groups`): group ``g`` runs
-    ``scenarios[g % S]`` with measurement noise std ``noise_std[g // S]``. It offers the part of
-    :class:`~ffsm_gym.vector.FFSMTrackVectorEnv` the residual loop uses (``reset`` with per-sub-env
-    seeds or a ``reset_mask``, ``step``, ``template``). The sub-environments of one noise level are
-    stepped as one batch, whatever their scenarios (``FFSMTrackVectorEnv(scenarios=...)``): one
-    kernel call per noise level and physics step.
+    ``scenarios[g % S]`` with measurement noise std ``noise_std[g // S]``.
 
     Args:
         num_envs: number of plants.
@@ -51,62 +51,20 @@ class ScenarioMix:
     Raises:
         ValueError: if a group has no sub-env, or naming a bad noise level.
     """
-
-    def __init__(self, num_envs: int, scenarios: Sequence[str], group_of: Sequence[int] | None = None,
-                 noise_std: float | Sequence[float] = 0.0, **env_kwargs: Any) -> None:
-        if not scenarios:
-            raise ValueError("scenarios must name at least one scenario")
-        levels = noise_levels(noise_std)
-        n_scenarios = len(scenarios)
-        n_groups = n_scenarios * len(levels)
-        of = np.array(default_groups(num_envs, n_scenarios, len(levels)) if group_of is None else group_of)
-        if any(not (of == g).any() for g in range(n_groups)):
-            raise ValueError(f"num_envs={num_envs} leaves a pair of scenarios {list(scenarios)} x "
-                             f"noise_std {list(levels)} without a sub-env (needs at least {n_groups})")
-        self.num_envs = num_envs
-        #: The sub-envs of each noise level, in order; ``envs[l]`` steps them as one batch.
-        self.groups = [np.flatnonzero(of // n_scenarios == level) for level in range(len(levels))]
-        self.envs = [FFSMTrackVectorEnv(len(idx), scenarios=[scenarios[g % n_scenarios] for g in of[idx]],
-                                        noise_std=levels[level], **env_kwargs)
-                     for level, idx in enumerate(self.groups)]
-        #: Sub-env 0's template env (the configuration they share but the reference and noise).
-        self.template = self.envs[0].template
-        self._obs = np.zeros((num_envs, self.template.observation_space.shape[0]), np.float32)
-
-    def reset(self, seed: list[int | None] | None = None,
-              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        """Reset all sub-environments or those of ``options["reset_mask"]``.
-
-        Sub-env ``i`` is reset with ``seed[i]``.
-        """
-        mask = None if options is None else options.get("reset_mask")
-        for env, idx in zip(self.envs, self.groups, strict=True):
-            seeds = None if seed is None else [seed[i] for i in idx]
-            if mask is not None:
-                if mask[idx].any():
-                    obs, _ = env.reset(seed=seeds, options={"reset_mask": mask[idx]})
-                    self._obs[idx] = obs
-                continue
-            obs, _ = env.reset(seed=seeds)
-            self._obs[idx] = obs
-        return self._obs.copy(), {}
-
-    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                                 dict[str, Any]]:
-        """Step every sub-environment.
-
-        ``info`` holds the true angles ``q`` and the applied torques ``tau``.
-        """
-        b = self.num_envs
-        obs, reward = np.empty_like(self._obs), np.empty(b)
-        terminated, truncated = np.empty(b, bool), np.empty(b, bool)
-        q, tau = np.empty((b, actions.shape[1])), np.empty((b, actions.shape[1]))
-        for env, idx in zip(self.envs, self.groups, strict=True):
-            o, r, te, tr, info = env.step(actions[idx])
-            obs[idx], reward[idx], terminated[idx], truncated[idx] = o, r, te, tr
-            q[idx], tau[idx] = info["q"], info["tau"]
-        self._obs = obs
-        return obs, reward, terminated, truncated, {"q": q, "tau": tau}
+    if not scenarios:
+        raise ValueError("scenarios must name at least one scenario")
+    levels = noise_levels(noise_std)
+    n_scenarios = len(scenarios)
+    n_groups = n_scenarios * len(levels)
+    of = np.array(default_groups(num_envs, n_scenarios, len(levels)) if group_of is None else group_of)
+    if any(not (of == g).any() for g in range(n_groups)):
+        raise ValueError(f"num_envs={num_envs} leaves a pair of scenarios {list(scenarios)} x "
+                         f"noise_std {list(levels)} without a sub-env (needs at least {n_groups})")
+    names = [scenarios[g % n_scenarios] for g in of]
+    if len(levels) == 1:
+        return FFSMTrackVectorEnv(num_envs, scenarios=names, noise_std=levels[0], **env_kwargs)
+    return FFSMTrackVectorEnv(num_envs, scenarios=names, noise_stds=[levels[g // n_scenarios] for g in of],
+                              **env_kwargs)
 
 
 class ResidualVecEnv(VecEnv):
@@ -136,18 +94,19 @@ class ResidualVecEnv(VecEnv):
         levels = noise_levels(env_kwargs.get("noise_std", 0.0))
         check_pairs("num_envs", num_envs, scenarios, levels)
         of = default_groups(num_envs, len(scenarios), len(levels))
-        self.physics = ScenarioMix(2 * num_envs if self.relative else num_envs, tuple(scenarios),
-                                   of * 2 if self.relative else of, **env_kwargs)
+        # Plants 0..N-1, then their shadows N..2N-1 in the same order.
+        self.physics = training_plants(2 * num_envs if self.relative else num_envs, tuple(scenarios),
+                                       of * 2 if self.relative else of, **env_kwargs)
         tpl = self.physics.template
         self.core = ResidualCore(base_controller(self.config, tpl), self.config, tpl.torque_limit)
-        self.shadow = base_controller(self.config, tpl) if self.relative else None
+        # The score reward's base episodes: the same plants under the base alone, run ahead of the agent's.
+        self.base_physics = training_plants(num_envs, tuple(scenarios), of, **env_kwargs) \
+            if self.config.score_reward else None
         n = tpl.chain.n_dof
         obs_space = spaces.Box(-np.inf, np.inf, (observation_size(n, self.config),), np.float32)
         super().__init__(num_envs, obs_space,
                          spaces.Box(-1.0, 1.0, (self.config.action_size(n),), np.float32))
         self._obs = np.zeros((num_envs, tpl.observation_space.shape[0]), np.float32)
-        self._shadow_obs = np.zeros_like(self._obs)
-        self._shadow_start = np.ones(num_envs, dtype=bool)
         self._actions = np.zeros((num_envs, self.config.action_size(n)), np.float32)
         self._episode_rng = np.random.default_rng()
 
@@ -160,48 +119,58 @@ class ResidualVecEnv(VecEnv):
             seed = list(self.fixed_seeds)
         # Later episodes are seeded from a generator of the first seed: a pair's agent and shadow get the
         # same seed, whatever the vector env's own autoresets drew in between.
+        if seed is None and self.base_physics is not None:  # the base's episodes need the agents' seeds
+            seed = [int(s) for s in np.random.default_rng().integers(2**31, size=self.num_envs)]
         self._episode_rng = np.random.default_rng(seed[0] if seed is not None else None)
         if self.relative and seed is not None:
             seed = seed * 2
         obs, _ = self.physics.reset(seed=seed)
-        self._split(obs, np.ones(self.num_envs, dtype=bool))
+        self._obs = obs[:self.num_envs].copy()
         self._reset_seeds()
-        self.core.begin(self._obs, np.ones(self.num_envs, dtype=bool))
+        everyone = np.ones(self.num_envs, dtype=bool)
+        self.core.begin(self._obs, everyone)
+        self.core.shadow_reset(everyone)
+        self._run_bases(seed[:self.num_envs] if seed is not None else [None] * self.num_envs, everyone)
         return self.core.observe(self._obs)
 
-    def _split(self, obs: np.ndarray, reset: np.ndarray) -> None:
-        """Take the agents' and the shadows' observations from the physics batch."""
-        b = self.num_envs
-        self._obs = obs[:b]
-        if self.relative:
-            self._shadow_obs = obs[b:]
-            self._shadow_start = self._shadow_start | reset
+    def _run_bases(self, seeds: list[int | None], rows: np.ndarray) -> None:
+        """The score reward's weights of the episodes starting in ``rows``: the base alone on each.
+
+        Each such episode runs ahead under the base law from the same seed (same plant, reference,
+        sensors, actuator and noise) to give ``1 / (2 IAE_b)``, ``1 / (2 IATE_b)`` (trapezoidal, summed
+        over the joints, as the evaluation's metrics) and ``1 / TV_b`` (:func:`agents.loop.score_row`).
+        """
+        if self.base_physics is None:
+            return
+        self.base_physics.reset(seed=list(seeds), options={"reset_mask": rows})
+        law = base_controller(self.config, self.base_physics.template)
+        rec = self.base_physics.run_compiled(law.compiled_law(self.num_envs), rows=rows)
+        dt = self.base_physics.dt
+        weights = self.core.memory.score_weight
+        for i in np.flatnonzero(rows):
+            steps = max(int(rec.steps[i]), 1)
+            t = np.arange(steps + 1) * dt
+            qr = reference(self.base_physics.episode_scenarios[i].reference.as_array(), t)[:, 0]
+            error = rec.q[:steps + 1, i] - qr
+            finite = np.isfinite(error).all(axis=1)
+            keep = int(np.argmin(finite)) if not finite.all() else steps + 1
+            m = tracking_metrics(t[:max(keep, 2)], np.nan_to_num(error[:max(keep, 2)]))
+            tv = np.abs(np.diff(rec.tau[:steps, i], axis=0)).sum()
+            weights[i] = (0.5 / max(m.iae.sum(), 1e-12), 0.5 / max(m.iate.sum(), 1e-12), 1.0 / max(tv, 1e-9))
 
     def step_async(self, actions: np.ndarray) -> None:
         """Store the agents' actions ``(N, n)``."""
         self._actions = np.asarray(actions)
 
-    def _physics_step(self, total: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        if not self.relative:
-            obs, _, terminated, truncated, info = self.physics.step(total)
-            return obs, terminated, truncated, info
-        b = self.num_envs
-        shadow = self.shadow.predict(self._shadow_obs, episode_start=self._shadow_start)[0]
-        self._shadow_start = np.zeros(b, dtype=bool)
-        obs, _, terminated, truncated, info = self.physics.step(np.concatenate([total, shadow]))
-        self._shadow_obs = obs[b:]
-        # a pair ends together: the agent's episode is what counts, its shadow follows it
-        ended = terminated[:b] | truncated[:b] | terminated[b:] | truncated[b:]
-        return obs[:b], terminated[:b], truncated[:b] | (ended & ~terminated[:b]), {
-            "q": info["q"][:b], "q_base": info["q"][b:], "tau": info["tau"][:b], "tau_base": info["tau"][b:]}
-
     def step_wait(self) -> VecEnvStepReturn:
         """Run one agent period on every plant; reset those whose episode ended."""
-        r = self.core.period(self._physics_step, self._obs, self._actions)
+        r, agent_obs = self.core.period_compiled(self.physics, self._actions)
         done = r.terminated | r.truncated
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        self._obs = r.obs
         if done.any():
-            terminal = self.core.observe(r.obs)
+            terminal = agent_obs
+            agent_obs = agent_obs.copy()
             for i in np.flatnonzero(done):
                 infos[i]["terminal_observation"] = terminal[i]
                 infos[i]["TimeLimit.truncated"] = bool(r.truncated[i] and not r.terminated[i])
@@ -210,15 +179,14 @@ class ResidualVecEnv(VecEnv):
             for i in np.flatnonzero(done):
                 seeds[i] = int(self._episode_rng.integers(2**31))
             mask = np.concatenate([done, done]) if self.relative else done
-            obs, _ = self.physics.reset(seed=seeds * 2 if self.relative else seeds,
-                                        options={"reset_mask": mask})
-            self._split(obs, done)
-            obs = self._obs
-        else:
-            obs = r.obs
-        self._obs = obs
-        self.core.begin(obs, done)
-        return self.core.observe(obs), r.reward.astype(np.float32), done, infos
+            reset_obs, _ = self.physics.reset(seed=seeds * 2 if self.relative else seeds,
+                                              options={"reset_mask": mask})
+            self._obs = reset_obs[:self.num_envs].copy()
+            self.core.shadow_reset(done)
+            self.core.begin(self._obs, done, done)
+            self._run_bases(seeds, done)
+            agent_obs[done] = self.core.observe(self._obs)[done]
+        return agent_obs, r.reward.astype(np.float32), done, infos
 
     def close(self) -> None:
         """Nothing to release."""

@@ -6,14 +6,17 @@ shows is stepped from Python, one ``predict`` and one ``step`` per physics step,
 laws. Both run the same randomized held-out episodes (the ``randomized`` case: drawn plants and
 disturbances, 20 s each) in chunks of ``--batch-size``; their results are identical (tests/test_laws.py).
 Repeats are interleaved (compiled, stepped, compiled, ...) and the medians are printed, with the
-FOSMC / TD-LnSMC ratio of the compiled times.
+FOSMC / TD-LnSMC ratio of the compiled times. The compiled runs take ``--workers`` chunks side by side
+(threads; default the CPU count, as ``evaluate.py`` does); the stepped runs one at a time.
 
-Usage: ``python benchmarks/bench_evaluation.py [--episodes 1000] [--repeats 3] [--stepped-episodes 64]``.
+Usage: ``python benchmarks/bench_evaluation.py [--episodes 1000] [--repeats 3] [--stepped-episodes 64]
+[--workers W]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -40,7 +43,7 @@ class PredictOnly:
         return self.controller.predict(*args, **kwargs)
 
 
-def time_run(name: str, episodes: int, batch_size: int, stepped: bool) -> float:
+def time_run(name: str, episodes: int, batch_size: int, stepped: bool, workers: int = 1) -> float:
     """Wall time [s] of ``episodes`` randomized episodes of controller ``name``."""
     case = get_case("randomized")
 
@@ -50,7 +53,7 @@ def time_run(name: str, episodes: int, batch_size: int, stepped: bool) -> float:
 
     start = time.perf_counter()
     run_episodes(make, case.env_kwargs(), episodes, case.default_seed, batch_size=batch_size,
-                 keep_trajectories=(), progress=False)
+                 keep_trajectories=(), progress=False, workers=workers)
     return time.perf_counter() - start
 
 
@@ -63,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3, help="timed runs of each, interleaved")
     parser.add_argument("--batch-size", type=int, default=256, help="sub-environments per chunk")
     parser.add_argument("--controllers", nargs="+", default=[*CONTROLLERS, "tdlnsmc-tde"])
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                        help="chunks of a compiled run side by side (threads)")
     args = parser.parse_args(argv)
     print("warming up (compiles the kernels on a first run) ...", file=sys.stderr, flush=True)
     for name in args.controllers:
@@ -72,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.controllers:
         fast, slow = [], []
         for _ in range(args.repeats):
-            fast.append(time_run(name, args.episodes, args.batch_size, stepped=False))
+            fast.append(time_run(name, args.episodes, args.batch_size, stepped=False, workers=args.workers))
             if args.stepped_episodes:
                 slow.append(time_run(name, args.stepped_episodes, args.batch_size, stepped=True))
             print(f"  {name}: compiled {fast[-1]:.2f} s" + (f", stepped {slow[-1]:.2f} s" if slow else ""),

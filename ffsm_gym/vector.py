@@ -51,23 +51,38 @@ def _check_parallel(parallel: bool | None) -> bool:
     return parallel
 
 
-def _templates(num_envs: int, scenarios: Sequence[str] | None,
+def _templates(num_envs: int, scenarios: Sequence[str] | None, noise_stds: Sequence[float] | None,
                env_kwargs: dict[str, Any]) -> tuple[FFSMTrackEnv, list[FFSMTrackEnv]]:
-    """The template env and each sub-env's (one template per distinct scenario name)."""
-    if scenarios is None:
+    """The template env and each sub-env's (one template per distinct scenario name and noise std)."""
+    if noise_stds is not None:
+        if isinstance(noise_stds, str) or not isinstance(noise_stds, Sequence) or len(noise_stds) != num_envs:
+            raise ValueError(f"noise_stds must be a sequence of {num_envs} noise stds (one per "
+                             f"sub-environment), got {noise_stds!r}")
+        clash = sorted({"noise_std", "angle_noise_std", "rate_noise_std", "deployment"} & set(env_kwargs))
+        if clash:
+            raise ValueError(f"noise_stds gives each sub-environment its noise; do not also pass {clash}")
+    if scenarios is None and noise_stds is None:
         template = FFSMTrackEnv(**env_kwargs)
         return template, [template] * num_envs
-    clash = sorted({"scenario", "reference_randomization"} & set(env_kwargs))
-    if clash:
-        raise ValueError(f"scenarios gives each sub-environment its scenario; do not also pass {clash}")
-    if isinstance(scenarios, str) or not isinstance(scenarios, Sequence) or len(scenarios) != num_envs:
-        raise ValueError(f"scenarios must be a sequence of {num_envs} scenario names (one per "
-                         f"sub-environment), got {scenarios!r}")
-    by_name: dict[str, FFSMTrackEnv] = {}
-    for name, kwargs in zip(scenarios, scenarios_kwargs(scenarios), strict=True):
-        if name not in by_name:
-            by_name[name] = FFSMTrackEnv(**kwargs, **env_kwargs)
-    subs = [by_name[name] for name in scenarios]
+    if scenarios is not None:
+        clash = sorted({"scenario", "reference_randomization"} & set(env_kwargs))
+        if clash:
+            raise ValueError(f"scenarios gives each sub-environment its scenario; do not also pass {clash}")
+        if isinstance(scenarios, str) or not isinstance(scenarios, Sequence) or len(scenarios) != num_envs:
+            raise ValueError(f"scenarios must be a sequence of {num_envs} scenario names (one per "
+                             f"sub-environment), got {scenarios!r}")
+        named = list(zip(scenarios, scenarios_kwargs(scenarios), strict=True))
+    else:
+        named = [(None, {})] * num_envs
+    stds = [None] * num_envs if noise_stds is None else list(noise_stds)
+    by_key: dict[tuple[str | None, Any], FFSMTrackEnv] = {}
+    subs = []
+    for (name, kwargs), std in zip(named, stds, strict=True):
+        key = (name, std)
+        if key not in by_key:
+            noise = {} if std is None else {"noise_std": std}
+            by_key[key] = FFSMTrackEnv(**kwargs, **noise, **env_kwargs)
+        subs.append(by_key[key])
     return subs[0], subs
 
 
@@ -92,20 +107,24 @@ class FFSMTrackVectorEnv(VectorEnv):
             for a reference drawn per episode), instead of ``scenario`` / ``reference_randomization``
             for all: sub-env ``i`` behaves exactly like a single env made with
             ``scenario_kwargs(scenarios[i])``, and the batch is still stepped as one.
+        noise_stds: one measurement noise std [rad, rad/s] per sub-environment, instead of
+            ``noise_std`` for all (not with the other sensor keywords); the batch is still stepped as one.
         **env_kwargs: keywords of :class:`~ffsm_gym.env.FFSMTrackEnv`.
 
     ``infos`` holds every key of the single env's ``info`` as an array over sub-environments.
 
     Raises:
         ValueError: naming the bad keyword (``scenarios`` of the wrong length, an unknown name, or
-            given with ``scenario`` or ``reference_randomization``).
+            given with ``scenario`` or ``reference_randomization``; ``noise_stds`` of the wrong length
+            or given with another sensor keyword).
     """
 
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int, max_episode_steps: int | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, parallel: bool | None = None,
-                 scenarios: Sequence[str] | None = None, **env_kwargs: Any) -> None:
+                 scenarios: Sequence[str] | None = None, noise_stds: Sequence[float] | None = None,
+                 **env_kwargs: Any) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if env_kwargs.get("render_mode") is not None:
@@ -119,7 +138,7 @@ class FFSMTrackVectorEnv(VectorEnv):
             raise ValueError("autoreset_mode Disabled is not supported; use NextStep or SameStep")
         #: The template single env: holds and validates the configuration, never stepped (with
         #: ``scenarios``, sub-env 0's).
-        self.template, self._templates = _templates(int(num_envs), scenarios, env_kwargs)
+        self.template, self._templates = _templates(int(num_envs), scenarios, noise_stds, env_kwargs)
         self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         self.num_envs = int(num_envs)
         steps = self.template.max_steps
@@ -251,6 +270,11 @@ class FFSMTrackVectorEnv(VectorEnv):
         return np.stack([self.template.draw_noise(self._rngs[i], self.episode_deployments[i]) for i in idx])
 
 
+    @property
+    def observations(self) -> np.ndarray:
+        """The current observations ``(N, 5 n + 1)`` (float32; a finished episode's last one)."""
+        return self._obs
+
     # ------------------------------------------------------------------------------------------
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Step every sub-environment with its row of ``actions`` (normalized torques, ``(N, n)``)."""
@@ -297,7 +321,8 @@ class FFSMTrackVectorEnv(VectorEnv):
 
     # ------------------------------------------------------------------------------------------
     def run_compiled(self, run_block: Callable[[ClosedLoop, np.ndarray, int, int, EpisodeRecord], None],
-                     block: int = 1000, progress: Callable[[int], Any] | None = None) -> EpisodeRecord:
+                     block: int = 1000, progress: Callable[[int], Any] | None = None,
+                     rows: np.ndarray | None = None) -> EpisodeRecord:
         """Run every sub-environment's current episode to its end under a compiled law, in compiled blocks.
 
         From the state of the last :meth:`reset`, ``run_block(loop, noise, first, count, record)`` steps
@@ -312,14 +337,17 @@ class FFSMTrackVectorEnv(VectorEnv):
             run_block: the compiled loop over a block of steps.
             block: steps per block (progress and the noise draws go by blocks).
             progress: called with the number of steps of each finished block (``None``: nothing).
+            rows: bool ``(N,)``: run only these sub-environments (``None``: all); the others' records
+                hold their start and nothing else.
 
         Returns:
             The :class:`~ffsm_gym.task.EpisodeRecord` of the episodes.
         """
         b, n, steps = self.num_envs, self._n, self.max_steps
+        running = np.ones(b, bool) if rows is None else np.array(rows, dtype=bool)
         rec = EpisodeRecord(np.empty((steps + 1, b, n)), np.zeros((steps, b, n)),
-                            np.zeros((steps, b, n), bool), np.full(b, steps, np.int64), np.zeros(b, bool),
-                            np.ones(b, bool))
+                            np.zeros((steps, b, n), bool), np.where(running, steps, 0).astype(np.int64),
+                            np.zeros(b, bool), running.copy())
         rec.q[0] = self._q
         loop = ClosedLoop(self._plant, self._reference, self.template.task_constants, self._actuator,
                           self._actuator_state, self._q.copy(), self._qdot.copy(), self._k.copy(),
@@ -336,5 +364,39 @@ class FFSMTrackVectorEnv(VectorEnv):
                 progress(count)
             if not rec.active.any():
                 break
-        self._needs_reset[:] = True
+        self._needs_reset |= running
         return rec
+
+    def run_live(self, run_block: Callable[[ClosedLoop, np.ndarray], np.ndarray], steps: int) -> None:
+        """Advance the current episodes up to ``steps`` physics steps in one compiled call, in place.
+
+        Unlike :meth:`run_compiled` the episodes go on afterwards: ``run_block(loop, noise)`` steps the
+        sub-environments through the live state of :class:`~ffsm_gym.task.ClosedLoop` (``noise[s]``
+        ``(N, 2, n)`` is the measurement noise of each sub-environment's ``s``-th step, from its own
+        RNG in the order :meth:`step` draws it) and returns a bool ``(N,)`` flagging those whose
+        episode ended (diverged or reached ``max_steps``), left at their last state. They reset on the
+        next :meth:`step`, or by :meth:`reset` with a ``reset_mask``. ``loop.start`` and
+        ``loop.action`` are scratch of the caller's law.
+
+        Args:
+            run_block: the compiled loop.
+            steps: physics steps at most.
+
+        Raises:
+            ValueError: if a sub-environment awaits its reset (a finished episode).
+        """
+        if self._needs_reset.any():
+            raise ValueError("run_live needs running episodes: reset the finished sub-environments first "
+                             f"({np.flatnonzero(self._needs_reset).tolist()})")
+        b, n = self.num_envs, self._n
+        noise = np.zeros((steps, b, 2, n))
+        if self._noisy:
+            for i in range(b):
+                noise[:, i] = self.template.draw_noise(self._rngs[i], self.episode_deployments[i], steps)
+        # Fresh arrays: the old ones may be views of a step record already handed out in ``infos``.
+        self._q, self._qdot, self._obs = self._q.copy(), self._qdot.copy(), self._obs.copy()
+        loop = ClosedLoop(self._plant, self._reference, self.template.task_constants, self._actuator,
+                          self._actuator_state, self._q, self._qdot, self._k, self._obs, np.zeros(b, bool),
+                          new_record(b, n).views(), self._work.w[0], self._work.m[0], np.zeros((b, n)),
+                          self.max_steps)
+        self._needs_reset |= run_block(loop, noise)

@@ -108,7 +108,7 @@ def evaluate_policy(policy: str, case: EvalCase, n_episodes: int = 1, seed: int 
         deployment: deployment settings of a learned policy over its own, e.g. ``{"noise_gate": 0.0}``
             (:func:`ffsm_lab.registry.make_policy`).
         **run_kwargs: ``batch_size``, ``keep_trajectories``, ``progress``, ``onset``,
-            ``num_threads`` of :func:`~ffsm_lab.rollout.run_episodes`.
+            ``num_threads``, ``workers`` of :func:`~ffsm_lab.rollout.run_episodes`.
 
     Raises:
         ValueError: for an unknown policy, preset, gain or deployment setting (before any episode runs).
@@ -267,7 +267,7 @@ def run_evaluation(options: EvaluateOptions) -> EvaluateReport:
                                    env_overrides=dict(options.env_overrides),
                                    deployment=dict(options.deployment),
                                    batch_size=options.batch_size, progress=options.progress,
-                                   num_threads=options.num_threads)
+                                   num_threads=options.num_threads, workers=os.cpu_count() or 1)
                    for p in policy_names]
     seed = case.default_seed if options.seed is None else options.seed
     preset = options.gains or case.gains

@@ -10,6 +10,7 @@ Stable-Baselines3's batch-first ``predict`` (:class:`ffsm_gym.protocols.Predicto
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import math
 import sys
@@ -69,6 +70,7 @@ def run_episodes(
     num_threads: int | None = DEFAULT_THREADS,
     policy: str = "",
     case: str = "",
+    workers: int = 1,
 ) -> EpisodeResult:
     """Run ``n_episodes`` episodes in batched chunks and compute their metrics.
 
@@ -104,6 +106,9 @@ def run_episodes(
             ``None`` keeps numba's setting. See :data:`DEFAULT_THREADS`.
         policy: the ``policy`` label of the rows.
         case: the ``case`` label of the rows.
+        workers: chunks run side by side in this many threads when every chunk's predictor is its own
+            compiled law (``compiled_law``: its loop releases the GIL); the results are the same.
+            Keep 1 inside a pool of worker processes (a sweep, a tuning study).
 
     Returns:
         The :class:`EpisodeResult`.
@@ -121,33 +126,59 @@ def run_episodes(
     base, extra = divmod(n_episodes, n_chunks)
     sizes = [base + (c < extra) for c in range(n_chunks)]
     show = sys.stderr.isatty() if progress is None else progress
-    rows: list[MetricRow] = []
-    steps, diverged = np.zeros(n_episodes, np.int64), np.zeros(n_episodes, bool)
-    trajectories: dict[int, Trajectory] = {}
-    onset0: float | None = None
-    j0 = 0
+    workers = check_positive_int("workers", workers)
+    starts = [sum(sizes[:c]) for c in range(n_chunks)]
     with _progress_bar(show, label) as bar, _numba_threads(num_threads):
-        for size in sizes:
-            venv = FFSMTrackVectorEnv(size, **env_kwargs)
-            if bar is not None:
-                bar.total = n_chunks * venv.max_steps
-            chunk = _record_chunk(venv, make_predictor(venv), seed + j0, bar)
-            if j0 == 0:
-                onset0 = chunk.onsets[0]
-            for i in range(size):
-                j = j0 + i
-                qr = reference(chunk.references[i], chunk.t)[:, 0]
-                steps[j], diverged[j] = chunk.steps[i], chunk.diverged[i]
-                traj = _trajectory(chunk, qr, i, j)
-                window_onset = chunk.onsets[i] if onset == "disturbance" else onset
-                labels = {"policy": policy, "case": case, "episode": j, "seed": seed + j,
-                          "steps": int(chunk.steps[i]), "diverged": bool(chunk.diverged[i])}
-                rows += [r._replace(**labels)
-                         for r in _metric_rows_or_nan(traj, venv.dt, window_onset, qr.shape[1])]
-                if j in keep:
-                    trajectories[j] = traj
-            j0 += size
-    return EpisodeResult(rows, steps, diverged, trajectories, float(venv.dt), onset0)
+        venvs = [FFSMTrackVectorEnv(size, **env_kwargs) for size in sizes]
+        if bar is not None:
+            bar.total = n_chunks * venvs[0].max_steps
+        predictors = [make_predictor(venv) for venv in venvs]
+        # Chunks run side by side only for compiled laws (their loops release the GIL), each its own.
+        side_by_side = workers > 1 and n_chunks > 1 and len({id(p) for p in predictors}) == n_chunks \
+            and all(hasattr(p, "compiled_law") for p in predictors)
+
+        def run(c: int) -> _ChunkResult:
+            return _chunk_result(venvs[c], predictors[c], seed, starts[c], bar, keep, onset, policy, case)
+
+        if side_by_side:
+            with concurrent.futures.ThreadPoolExecutor(min(workers, n_chunks)) as pool:
+                results = list(pool.map(run, range(n_chunks)))
+        else:
+            results = [run(c) for c in range(n_chunks)]
+    rows = [row for r in results for row in r.rows]
+    trajectories = {j: traj for r in results for j, traj in r.trajectories.items()}
+    return EpisodeResult(rows, np.concatenate([r.steps for r in results]),
+                         np.concatenate([r.diverged for r in results]), trajectories, float(venvs[0].dt),
+                         results[0].onset)
+
+
+class _ChunkResult(NamedTuple):
+    """The metrics of one chunk's episodes (:func:`_chunk_result`)."""
+
+    rows: list[MetricRow]
+    steps: np.ndarray
+    diverged: np.ndarray
+    trajectories: dict[int, Trajectory]
+    onset: float | None  #: [s] the chunk's first episode's disturbance onset
+
+
+def _chunk_result(venv: FFSMTrackVectorEnv, predictor: Predictor, seed: int, j0: int, bar: Any,
+                  keep: set[int], onset: float | str | None, policy: str, case: str) -> _ChunkResult:
+    """Run the chunk of episodes ``j0 .. j0 + B - 1`` (seeds ``seed + j``) and compute their metrics."""
+    chunk = _record_chunk(venv, predictor, seed + j0, bar)
+    rows: list[MetricRow] = []
+    trajectories: dict[int, Trajectory] = {}
+    for i in range(venv.num_envs):
+        j = j0 + i
+        qr = reference(chunk.references[i], chunk.t)[:, 0]
+        traj = _trajectory(chunk, qr, i, j)
+        window_onset = chunk.onsets[i] if onset == "disturbance" else onset
+        labels = {"policy": policy, "case": case, "episode": j, "seed": seed + j,
+                  "steps": int(chunk.steps[i]), "diverged": bool(chunk.diverged[i])}
+        rows += [r._replace(**labels) for r in _metric_rows_or_nan(traj, venv.dt, window_onset, qr.shape[1])]
+        if j in keep:
+            trajectories[j] = traj
+    return _ChunkResult(rows, chunk.steps.copy(), chunk.diverged.copy(), trajectories, chunk.onsets[0])
 
 
 class _Chunk(NamedTuple):

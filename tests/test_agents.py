@@ -20,11 +20,11 @@ import ffsm_gym  # noqa: E402, F401
 from agents import ResidualConfig, ResidualTrackEnv, load_policy, shipped_model  # noqa: E402
 from agents.core import REWARD_TERMS, ResidualCore  # noqa: E402
 from agents.env import residual_setup  # noqa: E402
+from agents.interface import RETIRED_FIELDS  # noqa: E402
 from agents.policy import ResidualPolicy  # noqa: E402
 from agents.training import TrainSettings, check_recorded_ranges, load_hyperparams, run_config, train  # noqa: E402
 from agents.vec_env import ResidualVecEnv  # noqa: E402
 from baselines import make_controller  # noqa: E402
-from ffsm_gym.params import IDEAL_PLANT  # noqa: E402
 from ffsm_gym.randomization import Randomization, scenario_kwargs  # noqa: E402
 
 DURATION = 0.3  # s: 300 physics steps, 30 agent steps
@@ -99,73 +99,6 @@ def test_the_residual_torque_is_held_and_added_to_the_base_command():
     np.testing.assert_allclose(info["tau_residual"], 40.0 * b, rtol=0, atol=1e-12)
 
 
-def test_the_gain_action_adds_reaching_gain_through_the_mass_matrix():
-    """With ``gain_limit``: the residual is ``-M(q) (g k_reach S)``.
-
-    Here ``g = gain_limit c`` (c >= 0) or ``c``.
-    """
-    config = ResidualConfig(gain_limit=4.0)
-    env = gym.make("FFSMTrack-v0")
-    core = ResidualCore(make_controller("tdlnsmc", env), config, np.full(3, 500.0))
-    obs, _ = env.reset(seed=0)
-    obs, *_ = env.step(np.zeros(3))  # away from rest: a non-zero S
-    core.begin(obs[None], np.ones(1, bool))
-    c = np.array([0.5, -0.5, 0.0])
-    core.decide(obs[None], np.r_[np.zeros(3), c][None])
-    total = core.command()[0]
-    q = obs[:3].astype(float)
-    g = np.array([4.0 * 0.5, -0.5, 0.0])
-    expected = (env.unwrapped.nominal_model.mass_matrix(q)
-                @ (-g * core.controller.k_reach * core.memory.surface[0]))
-    np.testing.assert_allclose((total - core.memory.base[0]) * 500.0, expected, rtol=1e-6, atol=1e-9)
-
-
-def test_the_acceleration_residual_adds_its_acceleration_on_the_ideal_plant():
-    """An acceleration residual on the ideal plant adds ``dt accel_limit b`` to the rates in one step.
-
-    ``residual_space="acceleration"`` commands ``M(q) accel_limit b``; on a plant equal to the nominal
-    model an Euler step is ``qdot' = qdot + dt M^-1 tau``, so the rates move by exactly that, whatever
-    ``q`` (a torque residual would not). No saturation: the start saturates 500 N m.
-    """
-    config = ResidualConfig(residual_space="acceleration", accel_limit=2.0, period=1)
-    b = np.array([0.5, -0.25, 1.0])
-    rates = []
-    for action in (np.zeros(3), b):
-        env = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION, disturbance=None,
-                                        unknown_dynamics=IDEAL_PLANT, torque_limit=1e6), config)
-        env.reset(seed=1)
-        for _ in range(20):  # the same 20 ms of TD-LnSMC alone: away from the start's angles and rest
-            env.step(np.zeros(3))
-        _, _, _, _, info = env.step(action)
-        rates.append(info["qdot"])
-    assert not info["saturated"].any()
-    np.testing.assert_allclose(rates[1] - rates[0], 1e-3 * 2.0 * b, rtol=1e-6, atol=0)
-
-
-def test_the_acceleration_residual_follows_the_mass_matrix_at_every_step():
-    """The held action's torque is ``M(q_k) accel_limit b`` at each physics step's measured ``q_k``."""
-    config = ResidualConfig(residual_space="acceleration", accel_limit=(3.0, 3.0, 30.0))
-    limit = np.array([3.0, 3.0, 30.0])
-    env = gym.make("FFSMTrack-v0")
-    core = ResidualCore(make_controller("tdlnsmc", env), config, np.full(3, 500.0))
-    obs, _ = env.reset(seed=0)
-    b = np.array([-0.4, 0.7, 0.2])
-    core.begin(obs[None], np.ones(1, bool))
-    core.decide(obs[None], b[None])
-    model = env.unwrapped.nominal_model
-    for k in range(2):
-        if k:  # a later step of the same period, at other angles
-            obs = obs.copy()
-            obs[1:3] += (0.6, -0.9)
-            core.begin(obs[None], np.zeros(1, bool))
-        total = core.command()[0]
-        expected = model.mass_matrix(obs[:3].astype(float)) @ (limit * b)
-        np.testing.assert_allclose((total - core.memory.base[0]) * 500.0, expected, rtol=1e-9, atol=1e-9)
-        np.testing.assert_allclose(core.memory.residual_torque[0] * 500.0, expected, rtol=1e-9, atol=1e-9)
-    first = model.mass_matrix(env.reset(seed=0)[0][:3].astype(float)) @ (limit * b)
-    assert np.abs(expected - first).max() > 1.0  # [N m]: the two steps' torques differ
-
-
 class Plant:
     """A scripted plant: fixed true angles, shadow angles and torques per physics step."""
 
@@ -207,41 +140,6 @@ def test_the_reward_is_the_sum_of_its_terms_and_the_documented_integrand():
     for name, value in expected.items():
         assert r.terms[name][0] == pytest.approx(value, rel=1e-9, abs=1e-12), name
     assert r.reward[0] == pytest.approx(sum(expected.values()), rel=1e-9)
-
-
-def test_episode_scales_divide_by_the_shadow_s_running_integrals_of_the_episode():
-    """``episode_scales``: each joint's terms over the shadow's running ISE / IAE (floored), summed.
-
-    The expected terms come from cumulative sums over the scripted episode, from its first step;
-    a second episode starts the integrals again.
-    """
-    cfg = ResidualConfig(period=4, sq_scale=(1e-4, 2e-4, 3e-4), abs_scale=(1e-6, 2e-6, 3e-6), w_sq=0.7,
-                         w_abs=1.3, episode_scales=True)  # floors below one step of the scripted errors
-    env = gym.make("FFSMTrack-v0")
-    core = ResidualCore(make_controller("tdlnsmc", env), cfg, np.full(3, 500.0))
-    plant = Plant(12)
-    plant.q_base[[0, 8], 0, 0] = plant.obs[0, 6]  # the shadow's first q0 error: 0 (the floor binds)
-    dt = core.dt
-    qr = plant.obs[0, 6:9].astype(float)
-    e, eb = plant.q[:, 0] - qr, plant.q_base[:, 0] - qr
-
-    def expected(steps, first):
-        episode = slice(first, steps.stop)
-        n_sq = np.maximum(dt * np.cumsum(eb[episode] ** 2, axis=0), np.array([1e-4, 2e-4, 3e-4]) ** 2)
-        n_abs = np.maximum(dt * np.cumsum(np.abs(eb[episode]), axis=0), np.array([1e-6, 2e-6, 3e-6]))
-        k = slice(steps.start - first, steps.stop - first)
-        sq = 0.7 * (dt * (eb[steps] ** 2 - e[steps] ** 2) / n_sq[k]).sum()
-        ab = 1.3 * (dt * (np.abs(eb[steps]) - np.abs(e[steps])) / n_abs[k]).sum()
-        return sq, ab
-
-    core.begin(plant.obs, np.ones(1, bool))
-    for steps, first in [(slice(0, 4), 0), (slice(4, 8), 0), (slice(8, 12), 8)]:
-        if steps.start == first:
-            core.begin(plant.obs, np.ones(1, bool))  # a new episode
-        r = core.period(plant, plant.obs, np.zeros((1, 3)))
-        sq, ab = expected(steps, first)
-        assert r.terms[REWARD_TERMS[0]][0] == pytest.approx(sq, rel=1e-9), steps
-        assert r.terms[REWARD_TERMS[1]][0] == pytest.approx(ab, rel=1e-9), steps
 
 
 def test_the_observed_estimate_is_the_period_mean_of_the_time_delay_formula():
@@ -286,15 +184,14 @@ def test_period_means_observe_the_mean_of_the_period_s_measurements():
     env = ResidualTrackEnv(inner, cfg)
     env.reset(seed=2)
     calls = spy_steps(inner)
-    controller, surfaces = env.core.controller, []
-    real_predict = controller.predict
+    core, surfaces = env.core, []
+    real_begin = core.begin
 
-    def predict(obs, **kwargs):
-        out = real_predict(obs, **kwargs)
-        surfaces.append(controller.last_surface[0].copy())
-        return out
+    def begin(*args, **kwargs):
+        real_begin(*args, **kwargs)
+        surfaces.append(core.law.s[0].copy())  # the base law's sliding variable at this measurement
 
-    controller.predict = predict
+    core.begin = begin
     env.step(np.zeros(3))
     calls.clear()
     surfaces.clear()
@@ -347,15 +244,14 @@ def test_the_noise_gate_scales_the_residual_by_the_wiener_gain_of_the_noise_leve
     for _ in range(100):
         env.step(a)
     expected = 1.0 / (1.0 + (sigma ** 2 * (1 + 1e-6 / 4) - 0.001 ** 2) / 0.01 ** 2)
-    controller, bases = env.core.controller, []
-    real_predict = controller.predict
+    core, bases = env.core, []
+    real_begin = core.begin
 
-    def predict(obs, **kwargs):
-        out = real_predict(obs, **kwargs)
-        bases.append(out[0][0].copy())
-        return out
+    def begin(*args, **kwargs):
+        real_begin(*args, **kwargs)
+        bases.append(core.memory.base[0].copy())  # the base law's torque at this measurement
 
-    controller.predict = predict
+    core.begin = begin
     calls = spy_steps(inner)
     bases.append(env.core.memory.base[0].copy())  # the period's first step's, taken by the last step
     *_, info = env.step(a)
@@ -427,7 +323,7 @@ def test_a_drawn_reference_is_the_shadow_s_too():
     vec = ResidualVecEnv(3, config, scenarios=scenarios, duration=0.2, **physics)
     vec.seed(9)
     vec.reset()
-    plants = vec.physics.envs[0]
+    plants = vec.physics
     seen = set()
     for _ in range(45):  # 20 agent steps an episode: two autoresets
         _, reward, _, _ = vec.step(np.zeros((3, 3), np.float32))
@@ -845,13 +741,15 @@ def test_corrupted_model_file_names_the_file(tiny_run, tmp_path):
 
 
 @pytest.mark.parametrize(("field", "value", "message"), [
-    ("gain_limit", 1.0, r"gives 34 \(e, edot, S, tau_base, a_prev, e_prev, d, d_prev, qr_ddot"),
-    ("observe_estimate", False, r"gives 25 \(e, edot, S, tau_base, a_prev, e_prev, qr_ddot, cos_q")])
+    ("observe_estimate", False, r"gives 25 \(e, edot, S, tau_base, a_prev, e_prev, qr_ddot, cos_q"),
+    ("gain_limit", 1.0, r"gain_limit=1.0: this option was retired .*commit d803707"),
+    ("residual_space", "acceleration", r"residual_space='acceleration': this option was retired")])
 def test_a_model_of_another_interface_version_is_refused_by_name(tiny_run, tmp_path, field, value, message):
     """A config whose interface observes other entries than the model is refused, listing its fields.
 
-    A gain action widens ``a_prev`` to 2 n: 8 n + 2 n + 2 (n - 1) = 34 entries instead of 31; without
-    the estimate ``d`` and ``d_prev`` go: 31 - 2 n = 25.
+    Without the estimate ``d`` and ``d_prev`` go: 31 - 2 n = 25. A retired option (the gain action,
+    the acceleration residual) is refused by name unless at its retired default (the shipped models
+    record ``gain_limit: 0.0``), with the commit that last held it.
     """
     import shutil
 
@@ -860,7 +758,8 @@ def test_a_model_of_another_interface_version_is_refused_by_name(tiny_run, tmp_p
     config = json.loads((other / "config.json").read_text())
     config["residual"][field] = value
     (other / "config.json").write_text(json.dumps(config))
-    with pytest.raises(ValueError, match="observes 31 entries but this version's agent interface " + message):
+    prefix = "" if field in RETIRED_FIELDS else "observes 31 entries but this version's agent interface "
+    with pytest.raises(ValueError, match=prefix + message):
         load_policy(gym.make("FFSMTrack-v0"), other)
 
 
@@ -871,22 +770,15 @@ def test_a_model_of_another_interface_version_is_refused_by_name(tiny_run, tmp_p
         (lambda: ResidualConfig(period=0), "period"),
         (lambda: ResidualConfig(residual_limit=-1.0), "residual_limit"),
         (lambda: ResidualConfig(w_sq=-1.0), "w_sq"),
-        (lambda: ResidualConfig(gain_limit=-1.0), "gain_limit"),
-        (lambda: ResidualConfig(residual_space="force"), "residual_space.*'force'"),
-        (lambda: ResidualConfig(accel_limit=0.0), "accel_limit"),
-        (lambda: ResidualConfig(accel_limit=(1.0, -2.0, 3.0)), r"accel_limit\[1\]"),
-        (lambda: ResidualTrackEnv(gym.make("FFSMTrack-v0"), ResidualConfig(accel_limit=(1.0, 2.0))),
-         "accel_limit"),
         (lambda: ResidualConfig(gains_preset=""), "gains_preset"),
+        (lambda: ResidualConfig.from_saved({"episode_scales": True}), "episode_scales=True: .*retired"),
         (lambda: ResidualTrackEnv(gym.make("FFSMTrack-v0"), ResidualConfig(gains_preset="paper-mid")),
          "paper-mid"),
         (lambda: ResidualConfig(relative="yes"), "relative"),
-        (lambda: ResidualConfig(episode_scales=1), "episode_scales"),
         (lambda: ResidualConfig(period_means="yes"), "period_means"),
         (lambda: ResidualConfig(observe_estimate=0), "observe_estimate"),
         (lambda: ResidualConfig(noise_gate=-0.01), "noise_gate"),
         (lambda: ResidualConfig(noise_floor=float("nan")), "noise_floor"),
-        (lambda: ResidualConfig(episode_scales=True, relative=False), "episode_scales"),
         (lambda: ResidualConfig.from_seconds(0.0105, 0.001), "whole number"),
         (lambda: ResidualTrackEnv(gym.make("Pendulum-v1")), "FFSMTrack"),
         (lambda: residual_setup(windiness=3), "windiness"),

@@ -46,3 +46,24 @@ FFSMResidualTuned-v0:
   # recipe unchanged, to ask whether learning adds anything to what tuning the gains gives
   # (docs/residual_agent.md, "A residual on the tuned gains").
   <<: *residual
+
+FFSMAdaptive-v0:
+  # The adaptive agent (docs/adaptive_agent.md): a gain schedule on the TDE peer tuned on the deployment
+  # mix (tdlnsmc-tde-tuned, from the id), every parameter of its law in log space (1/4x..4x, filtered
+  # between periods), plus the bounded torque residual, trained on the deployment mix (sensors and
+  # actuators drawn per episode) and on the score itself (the summed IAE and IATE over the base's on the
+  # same episode), the torque variation beyond the base's a penalty. PPO settings as above.
+  <<: *residual
+  env_kwargs:
+    period: 10
+    residual_limit: 50.0
+    randomize: true
+    deployment: true
+    scenarios: [time-varying, constant, random-reference, random-reference]
+    schedule: [k1, k2, beta, k_reach, tde_alpha, tde_bound]
+    period_means: true
+    relative: false
+    score_reward: true
+    w_residual: 0.0
+    w_change: 0.0
+    w_variation: 1.0

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from agents.env import RESIDUAL_IDS, pinned_config, residual_setup
+from agents.env import AGENT_IDS, pinned_config, residual_setup
 from agents.files import read_config, save_agent
 from agents.policy import algorithm_class
 from agents.training.config import (
@@ -100,8 +100,8 @@ def train(settings: TrainSettings) -> Path:
             config["timesteps"] = int(settings.timesteps)
         config["validation"].setdefault("eval_freq", settings.eval_freq)  # a config from before the record
     else:
-        if settings.env_id not in RESIDUAL_IDS:
-            raise ValueError(f"unknown env id {settings.env_id!r}; valid: {list(RESIDUAL_IDS)}")
+        if settings.env_id not in AGENT_IDS:
+            raise ValueError(f"unknown env id {settings.env_id!r}; valid: {list(AGENT_IDS)}")
         hyperparams = settings.hyperparams or HYPERPARAMS_DIR / f"{settings.algo}.yml"
         params = load_hyperparams(hyperparams, settings.env_id, settings.algo)
         params.update(settings.extra)

@@ -18,7 +18,7 @@ from typing import Final, NamedTuple
 
 import numpy as np
 
-from agents.env import RESIDUAL_IDS
+from agents.env import AGENT_IDS
 from agents.policy import ALGORITHMS
 from agents.training import TrainSettings, train
 from ffsm_lab.backends import BACKENDS, Backend
@@ -71,8 +71,8 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """Return the ``train.py`` parser (:func:`parse_command` adds the checks across options)."""
     p = argparse.ArgumentParser(prog=prog, description=DESCRIPTION,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    bases = ", ".join(f"{i} on {b}" for i, b in RESIDUAL_IDS.items())
-    p.add_argument("--env-id", default=None, choices=list(RESIDUAL_IDS),
+    bases = ", ".join(f"{i} on {b}" for i, b in AGENT_IDS.items())
+    p.add_argument("--env-id", default=None, choices=list(AGENT_IDS),
                    help=f"the residual task, by the controller under the residual (default "
                         f"{TrainSettings.env_id}): {bases}")
     p.add_argument("--algo", default=None, choices=list(ALGORITHMS),
