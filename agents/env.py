@@ -33,6 +33,7 @@ from ffsm_gym.randomization import Randomization, scenario_kwargs, scenarios_kwa
 #: The registered residual-agent ids and the controller under each residual (``FFSMResidualTuned-v0``,
 #: on TD-LnSMC with the tuned gains, exists once the tuned preset is committed, as that controller).
 RESIDUAL_IDS: Final = {"FFSMResidual-v0": "tdlnsmc", "FFSMResidualTDE-v0": "tdlnsmc-tde",
+                       "FFSMResidualMix-v0": "tdlnsmc",
                        **({"FFSMResidualTuned-v0": TUNED_BASE}
                           if TUNED_BASE in CONTROLLERS and TUNED_IDEAL in TDLnSMCGains.presets() else {})}
 #: The adaptive agent's registered id and the controller it schedules (the TDE peer tuned on the mix,

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
-from agents.env import RESIDUAL_IDS
+from agents.env import ADAPTIVE_IDS, RESIDUAL_IDS
 
 
 @dataclass(frozen=True)
@@ -70,6 +70,16 @@ LEARNED: Final[dict[str, LearnedPolicySpec]] = {s.name: s for s in (
                       deployment={"noise_gate": 0.015, "noise_floor": 0.001}),
     # Whether learning adds anything to tuning the gains (docs/residual_agent.md, "A residual on the
     # tuned gains"); listed when its env id is registered (once the tuned preset is committed).
+    # The mission's agent in the deployment light: FFSMResidual-v0's recipe trained on the deployment
+    # mix (docs/adaptive_agent.md, "The residual agent on the mix").
+    LearnedPolicySpec("residual-ppo-mix", "residual PPO (mix)", "residual_ppo_mix",
+                      "PPO residual on TD-LnSMC (table 2 gains), trained on the deployment mix",
+                      env_id="FFSMResidualMix-v0"),
+    # The gain schedule with context on the TDE peer tuned on the mix (docs/adaptive_agent.md).
+    *([LearnedPolicySpec("adaptive-ppo", "adaptive PPO", "adaptive_ppo",
+                         "PPO gain schedule (with context) on the TDE peer tuned on the mix, trained on the "
+                         "score",
+                         env_id="FFSMAdaptive-v0")] if "FFSMAdaptive-v0" in ADAPTIVE_IDS else []),
     *([LearnedPolicySpec("residual-ppo-tuned", "residual PPO on tuned", "residual_ppo_tuned",
                          "PPO residual on TD-LnSMC with the noise-free tuned gains (tdlnsmc-tuned at "
                          "tuned-ideal)",

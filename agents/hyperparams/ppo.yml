@@ -67,3 +67,14 @@ FFSMAdaptive-v0:
     w_residual: 0.0
     w_change: 0.0
     w_variation: 1.0
+
+FFSMResidualMix-v0:
+  # The mission's agent (FFSMResidual-v0's recipe unchanged) trained on the deployment mix: sensors and
+  # actuators drawn per episode (docs/adaptive_agent.md, "The residual agent on the mix").
+  <<: *residual
+  env_kwargs:
+    period: 10
+    residual_limit: 50.0
+    randomize: true
+    deployment: true
+    scenarios: [time-varying, constant]

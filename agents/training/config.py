@@ -22,6 +22,7 @@ import yaml
 
 from agents.env import check_pairs, noise_levels, residual_setup
 from agents.policy import algorithm_class
+from ffsm_gym.deployment import DeploymentRandomization
 from ffsm_gym.randomization import RANDOM_REFERENCE, VALIDATION_SEED, Randomization, ReferenceRandomization
 
 #: The default env id (the residual on TD-LnSMC).
@@ -163,6 +164,7 @@ def run_config(settings: TrainSettings, params: dict[str, Any], hyperparams: Pat
         "reference_randomization": (dataclasses.asdict(ReferenceRandomization())
                                     if RANDOM_REFERENCE in scenarios else None),
         "noise_std": physics["noise_std"],
+        "deployment": dataclasses.asdict(physics["deployment"]) if "deployment" in physics else None,
         "hyper": {k: v for k, v in params.items() if k not in META_KEYS},
         "policy": params.get("policy", "MlpPolicy"),
         "policy_kwargs": params.get("policy_kwargs", {}),
@@ -181,8 +183,9 @@ def run_config(settings: TrainSettings, params: dict[str, Any], hyperparams: Pat
 def check_recorded_ranges(config: dict[str, Any], where: str | Path) -> None:
     """Check that a run's recorded draw ranges are the defaults its environments are built from.
 
-    A run's ``env_kwargs`` name the randomization (``randomize``, ``random-reference``), and
-    :func:`~agents.env.residual_setup` builds ``Randomization()`` and ``ReferenceRandomization()``
+    A run's ``env_kwargs`` name the randomization (``randomize``, ``random-reference``, ``deployment``),
+    and :func:`~agents.env.residual_setup` builds ``Randomization()``, ``ReferenceRandomization()`` and
+    ``DeploymentRandomization()``
     from today's defaults; ``config.json`` records the ranges they had when the run started
     (``randomization``, ``reference_randomization``; absent or ``None``: not drawn, or not recorded).
 
@@ -190,7 +193,8 @@ def check_recorded_ranges(config: dict[str, Any], where: str | Path) -> None:
         ValueError: naming ``where``, the field and both ranges if the defaults have changed since (a
             resumed run would silently train on another distribution than its record says).
     """
-    defaults = {"randomization": Randomization(), "reference_randomization": ReferenceRandomization()}
+    defaults = {"randomization": Randomization(), "reference_randomization": ReferenceRandomization(),
+                "deployment": DeploymentRandomization()}
     for key, ranges in defaults.items():
         recorded = json.loads(json.dumps(config.get(key)))  # tuples as written: lists
         current = json.loads(json.dumps(dataclasses.asdict(ranges)))

@@ -16,7 +16,7 @@ from ffsm_lab.cli import positive_float, positive_int
 from ffsm_lab.commands.common import Locations, add_backend_options, announce_compilation, backend
 
 #: The reports, by name.
-REPORTS: Final = ("peers", "residual", "deployment")
+REPORTS: Final = ("peers", "residual", "deployment", "adaptive")
 DESCRIPTION: Final = """\
 Write a comparison report (README.md report, figures, metrics.csv).
 
@@ -50,6 +50,15 @@ or divergence), performance profiles across the conditions, IAE against torque v
 --rerender writes it again from its own metrics.csv (after a change of its prose or figures);
 --update NAME ... evaluates only those policies anew (e.g. a peer whose preset is new) and keeps
 the other policies' rows.
+
+the adaptive agent and the residual agent on the mix, seed by seed (ffsm_lab.adaptive_report)::
+
+  evaluate.py report adaptive --runs runs/adaptive [runs/mix ...] [--out reports/adaptive]
+
+evaluates every adaptive-ppo and residual-ppo-mix run beside the tuned peers and the corners' oracles
+on the deployment conditions (--episodes each, default 50) and the paper's two references; checks
+the goals of docs/adaptive_agent.md seed by seed; IQM over seeds with stratified bootstrap intervals;
+archives the runs into the report.
 
 The old form `evaluate.py --report residual --runs ...` still works.
 """
@@ -111,7 +120,21 @@ def run(parser: argparse.ArgumentParser, args: argparse.Namespace, where: Locati
         print(f"next: read {Path(out) / 'README.md'}")
         return 0
     if not args.runs:
-        parser.error("report residual needs --runs DIR [DIR ...] (train.py's run directories)")
+        parser.error(f"report {args.report} needs --runs DIR [DIR ...] (train.py's run directories)")
+    if args.report == "adaptive":
+        from ffsm_lab.adaptive_report import run_adaptive_report
+
+        announce_compilation()
+        try:
+            out = run_adaptive_report(args.runs, args.out or where.reports / "adaptive",
+                                      episodes=args.episodes or 50, backend=backend(parser, args),
+                                      plots=not args.no_plots,
+                                      command=shlex.join([*shlex.split(where.evaluate), *argv]))
+        except (FileNotFoundError, ValueError, ImportError) as exc:
+            parser.error(str(exc))
+        print(f"wrote {out} in {time.perf_counter() - start:.1f} s")
+        print(f"next: read {Path(out) / 'README.md'}")
+        return 0
     from ffsm_lab.residual import run_report, splice_verdict
 
     episodes = None if args.episodes is None else {"randomized": args.episodes}

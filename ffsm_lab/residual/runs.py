@@ -47,7 +47,7 @@ def find_runs(paths: Sequence[str | Path]) -> list[Run]:
             another base controller than its env id's (``env_kwargs`` ``base``): the report's agents
             and goals are those of the registered ids, so such a run would pass for one of them.
     """
-    from agents.env import RESIDUAL_IDS
+    from agents.env import AGENT_IDS
 
     dirs: list[Path] = []
     for p in map(Path, paths):
@@ -57,10 +57,10 @@ def find_runs(paths: Sequence[str | Path]) -> list[Run]:
     for d in dirs:
         config = json.loads((d / "final" / "config.json").read_text())
         key = (config.get("env_id", "FFSMResidual-v0"), config.get("algo", "ppo"))
-        base, expected = config.get("residual", {}).get("base"), RESIDUAL_IDS.get(key[0])
+        base, expected = config.get("residual", {}).get("base"), AGENT_IDS.get(key[0])
         if base is not None and expected is not None and base != expected:
             raise ValueError(f"{d}: trained on base {base!r}, not {key[0]}'s {expected!r}; the report "
-                             f"compares the registered agents {list(RESIDUAL_IDS)} only")
+                             f"compares the registered agents {list(AGENT_IDS)} only")
         agent = _agent_names().get(key) or _other_algorithm(*key)
         runs.append(Run(agent, int(config["seed"]), d, config))
     if not runs:

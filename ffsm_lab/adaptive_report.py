@@ -1,0 +1,301 @@
+"""The adaptive agent's report: every training seed against the tuned peers and the oracles.
+
+``evaluate.py report adaptive --runs DIR ...`` evaluates each run's validation-selected model
+(``adaptive-ppo`` and ``residual-ppo-mix`` seeds, :func:`ffsm_lab.residual.runs.find_runs`) and the
+peers on the deployment conditions (:data:`ffsm_lab.deployment_report.CONDITIONS`, held-out episodes)
+and on the paper's two references, then checks the goals of ``docs/adaptive_agent.md`` seed by seed:
+
+1. on the mix, the summed IAE and the summed IATE below both tuned peers' with intervals that do not
+   overlap (95 % bootstrap over episodes), and no failure under the torque rule in any condition;
+2. in every corner, not worse than ``tdlnsmc-tuned`` by more than 2 % (IAE and IATE), and on average
+   over the corners at least half of the score gap closed between the better tuned peer and the
+   better of the corner's two oracles;
+3. on the paper's references, below TD-LnSMC on every joint (IAE and IATE); the residual agent on the
+   mix passes the torque rule in every corner and scores below TD-LnSMC on the mix.
+
+Across seeds: the IQM of each seed's mean ratio, with stratified bootstrap intervals
+(:func:`ffsm_lab.stats.seed_aggregate`). The prose is ``templates/adaptive.md``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Final, NamedTuple
+
+import numpy as np
+
+from ffsm_gym.files import atomic_directory
+from ffsm_gym.metrics import MetricRow
+from ffsm_lab.backends import Backend, run_units
+from ffsm_lab.deployment_report import CONDITIONS, episode_scores
+from ffsm_lab.evaluate import evaluate_policy
+from ffsm_lab.failures import TV_RATIO, tv_rule
+from ffsm_lab.prose import blocks
+from ffsm_lab.records import write_metrics_csv
+from ffsm_lab.registry import get_case
+from ffsm_lab.residual.runs import Run, agent_policy, archive_runs, find_runs
+from ffsm_lab.stats import Interval, mean_ci, seed_aggregate
+
+COMMAND: Final = "python evaluate.py report adaptive"
+AGENT: Final = "adaptive-ppo"
+MIX_AGENT: Final = "residual-ppo-mix"
+REFERENCE: Final = "tdlnsmc"
+TUNED: Final = ("tdlnsmc-tuned", "tdlnsmc-tde-tuned")
+PAPER: Final = ("time-varying", "constant")
+CORNER_MARGIN: Final = 1.02  #: goal 2: at most 2 % worse than tdlnsmc-tuned in a corner
+GAP_SHARE: Final = 0.5  #: goal 2: at least half of the score gap to the oracle closed, on average
+SEED_SHARE: Final = 0.8  #: goal 1: on at least 8 of 10 seeds
+_TEXT: Final = blocks("ffsm_lab", "adaptive.md")
+
+
+def oracles(case: str) -> tuple[str, ...]:
+    """The two oracles of a corner case (tuned on that corner alone); none for the mix."""
+    corner = case.removeprefix("deployment-")
+    return () if corner == case else (f"tdlnsmc-oracle-{corner}", f"tdlnsmc-tde-oracle-{corner}")
+
+
+class _Unit(NamedTuple):
+    case: str
+    episodes: int
+    policy: str
+    label: str
+    model: Path | None
+
+
+def _evaluate(unit: _Unit) -> list[MetricRow]:
+    """One policy on one case (module level: it runs in the backend's workers)."""
+    ev = evaluate_policy(unit.policy, get_case(unit.case), unit.episodes, model_path=unit.model,
+                         label=unit.label, keep_trajectories=(), progress=False)
+    return ev.rows
+
+
+def evaluate(runs: Sequence[Run], episodes: int, backend: Backend | None = None) -> list[MetricRow]:
+    """Every peer (and each corner's oracles) and every run's model on the conditions and the paper cases."""
+    units = []
+    for case in (*CONDITIONS, *PAPER):
+        n = episodes if case in CONDITIONS else get_case(case).episodes
+        units += [_Unit(case, n, p, p, None) for p in (REFERENCE, *TUNED, *oracles(case))]
+        units += [_Unit(case, n, agent_policy(r), r.label, r.model) for r in runs]
+    done = dict(run_units(_evaluate, units, backend or Backend("local"), label="evaluations"))
+    return [row for i in range(len(units)) for row in done[i]]
+
+
+def _rows(rows: Sequence[MetricRow], case: str, policy: str) -> list[MetricRow]:
+    return [r for r in rows if r.case == case and r.policy == policy]
+
+
+class Standing(NamedTuple):
+    """One policy in one case: its ratios to TD-LnSMC (mean over episodes, 95 % intervals) and the rule."""
+
+    iae: Interval
+    iate: Interval
+    score: Interval
+    failed: bool
+    tv_ratio: float
+
+
+def standings(rows: Sequence[MetricRow]) -> dict[str, dict[str, Standing]]:
+    """Case -> policy label -> :class:`Standing`, for every case and label of ``rows``."""
+    out: dict[str, dict[str, Standing]] = {}
+    for case in dict.fromkeys(r.case for r in rows):
+        mine = [r for r in rows if r.case == case]
+        rule = tv_rule(mine, REFERENCE)
+        reference = _rows(mine, case, REFERENCE)
+        out[case] = {}
+        for policy in rule:
+            ratios = episode_scores(_rows(mine, case, policy), reference)
+            out[case][policy] = Standing(mean_ci(ratios["IAE"]), mean_ci(ratios["IATE"]),
+                                         mean_ci(ratios["score"]), rule[policy].failed,
+                                         rule[policy].tv_ratio)
+    return out
+
+
+def _joint_below(rows: Sequence[MetricRow], case: str, label: str) -> tuple[bool, float]:
+    """Whether ``label`` is below TD-LnSMC on every joint (IAE and IATE) in ``case``; the worst ratio."""
+    worst = 0.0
+    for metric in ("IAE", "IATE"):
+        for joint in ("q0", "q1", "q2"):
+            mine = [r.value for r in _rows(rows, case, label) if r.metric == metric and r.joint == joint
+                    and r.convention == "integral" and r.window == "full"]
+            ref = [r.value for r in _rows(rows, case, REFERENCE) if r.metric == metric and r.joint == joint
+                   and r.convention == "integral" and r.window == "full"]
+            worst = max(worst, float(np.mean(mine) / np.mean(ref)))
+    return worst < 1.0, worst
+
+
+class SeedGoals(NamedTuple):
+    """The goals of one ``adaptive-ppo`` seed, with their margins."""
+
+    label: str
+    mix: bool  #: goal 1 (intervals apart from both tuned peers', and no torque-rule failure)
+    mix_margin: float  #: the smallest gap between its interval's top and the peers' bottoms (> 0: apart)
+    failures: tuple[str, ...]  #: the conditions it fails under the torque rule
+    corners: bool  #: goal 2's first part
+    corner_worst: float  #: its worst IAE or IATE ratio to tdlnsmc-tuned over the corners
+    gap: float  #: goal 2's second part: the mean share of the gap to the oracle closed
+    paper: bool  #: goal 3 (every joint below TD-LnSMC on both references)
+    paper_worst: float
+
+
+def seed_goals(rows: Sequence[MetricRow], st: Mapping[str, Mapping[str, Standing]], label: str) -> SeedGoals:
+    """Goals 1-3 of ``adaptive-ppo``'s seed ``label`` (see the module docstring)."""
+    mix = st["deployment"]
+    mine = mix[label]
+    margin = min(min(getattr(mix[p], m).low for p in TUNED) - getattr(mine, m).high for m in ("iae", "iate"))
+    failures = tuple(c for c in CONDITIONS if st[c][label].failed)
+    corners = [c for c in CONDITIONS if c != "deployment"]
+    worst = max(max(st[c][label].iae.value / st[c][TUNED[0]].iae.value,
+                    st[c][label].iate.value / st[c][TUNED[0]].iate.value) for c in corners)
+    shares = []
+    for c in corners:
+        best = min(st[c][p].score.value for p in TUNED)
+        oracle = min(st[c][p].score.value for p in oracles(c))
+        shares.append((best - st[c][label].score.value) / (best - oracle) if best > oracle else np.nan)
+    paper = [_joint_below(rows, case, label) for case in PAPER]
+    return SeedGoals(label, margin > 0 and not failures, margin, failures, worst <= CORNER_MARGIN, worst,
+                     float(np.nanmean(shares)) if np.isfinite(shares).any() else float("nan"),
+                     all(ok for ok, _ in paper), max(w for _, w in paper))
+
+
+def _iqm_table(st: Mapping[str, Mapping[str, Standing]], agents: Mapping[str, Sequence[str]]) -> str:
+    """IQM over seeds per agent and condition (score, IAE, IATE), the tuned peers beside."""
+    lines = ["| condition | policy | score | IAE / TD-LnSMC | IATE / TD-LnSMC | fails torque rule |",
+             "|---|---|---|---|---|---|"]
+    for case in CONDITIONS:
+        for agent, labels in agents.items():
+            if not labels:
+                continue
+            cells = []
+            for metric in ("score", "iae", "iate"):
+                x = np.array([[getattr(st[case][lab], metric).value] for lab in labels])
+                cells.append(_interval(seed_aggregate({agent: x})[agent]))
+            failing = sum(st[case][lab].failed for lab in labels)
+            lines.append(f"| {case} | {agent} ({len(labels)} seeds, IQM) | " + " | ".join(cells)
+                         + f" | {failing} of {len(labels)} seeds |")
+        for peer in TUNED:
+            s = st[case][peer]
+            lines.append(f"| {case} | {peer} | {_interval(s.score)} | {_interval(s.iae)} | "
+                         f"{_interval(s.iate)} | {'yes' if s.failed else 'no'} (TV {s.tv_ratio:.2f}x) |")
+    return "\n".join(lines)
+
+
+def _interval(x: Interval) -> str:
+    return f"{x.value:.3f} [{x.low:.3f}, {x.high:.3f}]" if np.isfinite(x.low) else f"{x.value:.3f}"
+
+
+def _goal_table(goals: Sequence[SeedGoals]) -> str:
+    lines = ["| seed | 1: mix below both tuned peers, no failure | margin | fails in | "
+             "2: corners within 2 % | worst corner ratio | gap closed (goal >= 0.5) | "
+             "3: paper refs, every joint | worst joint ratio |", "|---|---|---:|---|---|---:|---:|---|---:|"]
+    for g in goals:
+        lines.append(f"| {g.label} | {'yes' if g.mix else 'no'} | {g.mix_margin:+.3f} | "
+                     f"{', '.join(g.failures) or '-'} | {'yes' if g.corners else 'no'} | "
+                     f"{g.corner_worst:.3f} | {g.gap:.2f} | {'yes' if g.paper else 'no'} | "
+                     f"{g.paper_worst:.3f} |")
+    return "\n".join(lines)
+
+
+def _mix_agent_lines(st: Mapping[str, Mapping[str, Standing]], labels: Sequence[str]) -> list[str]:
+    corners = [c for c in CONDITIONS if c != "deployment"]
+    out = []
+    for lab in labels:
+        fails = [c for c in corners if st[c][lab].failed]
+        score = st["deployment"][lab].score
+        out.append(f"- `{lab}`: fails the torque rule in {', '.join(fails) or 'no corner'}; mix score "
+                   f"{_interval(score)} ({'below' if score.value < 1 else 'not below'} TD-LnSMC).")
+    return out
+
+
+def verdict_lines(goals: Sequence[SeedGoals], st: Mapping[str, Mapping[str, Standing]],
+                  mix_labels: Sequence[str]) -> list[str]:
+    """The verdict, generated from the goals."""
+    n = len(goals)
+    lines = []
+    if n:
+        met1 = sum(g.mix for g in goals)
+        margins = [g.mix_margin for g in goals]
+        lines.append(f"- **Goal 1 (the mix)**: met by {met1} of {n} seeds (needs "
+                     f"{int(np.ceil(SEED_SHARE * n))}); margins {min(margins):+.3f} to {max(margins):+.3f} "
+                     f"(positive: the agent's interval lies below both tuned peers'); "
+                     f"{sum(bool(g.failures) for g in goals)} seeds fail the torque rule somewhere.")
+        lines.append(f"- **Goal 2 (the corners)**: within 2 % of `tdlnsmc-tuned` in every corner on "
+                     f"{sum(g.corners for g in goals)} of {n} seeds (worst ratios "
+                     f"{min(g.corner_worst for g in goals):.3f}-{max(g.corner_worst for g in goals):.3f}); "
+                     f"gap to the oracles closed {np.nanmin([g.gap for g in goals]):.2f}-"
+                     f"{np.nanmax([g.gap for g in goals]):.2f} (goal 0.5).")
+        lines.append(f"- **Goal 3 (the paper's references)**: every joint below TD-LnSMC on "
+                     f"{sum(g.paper for g in goals)} of {n} seeds (worst joint ratio "
+                     f"{min(g.paper_worst for g in goals):.3f}-{max(g.paper_worst for g in goals):.3f}).")
+    lines += _mix_agent_lines(st, mix_labels)
+    return lines
+
+
+def run_adaptive_report(run_paths: Sequence[str | Path], out_dir: str | Path, episodes: int = 50,
+                        backend: Backend | None = None, plots: bool = True,
+                        command: str = COMMAND) -> Path:
+    """Evaluate the runs and the peers, write ``out_dir`` (README.md, metrics.csv, runs/, figures/).
+
+    Raises:
+        ValueError: if no run of ``adaptive-ppo`` or ``residual-ppo-mix`` is found.
+    """
+    runs = [r for r in find_runs(run_paths) if r.agent in (AGENT, MIX_AGENT)]
+    if not runs:
+        raise ValueError(f"no {AGENT} or {MIX_AGENT} run in {[str(p) for p in run_paths]}")
+    rows = evaluate(runs, episodes, backend)
+    st = standings(rows)
+    agents = {name: [r.label for r in runs if r.agent == name] for name in (AGENT, MIX_AGENT)}
+    goals = [seed_goals(rows, st, lab) for lab in agents[AGENT]]
+    out = Path(out_dir)
+    with atomic_directory(out, replace=True) as tmp:
+        write_metrics_csv(tmp / "metrics.csv", rows)
+        archive_runs([r.path for r in runs], tmp / "runs")
+        if plots:
+            _figure(st, agents, tmp / "figures" / "scores.png")
+        training = [f"- `{r.label}`: {_train_time(r)}" for r in runs]
+        text = _TEXT["report"].substitute(
+            command=command, seeds=", ".join(f"{k}: {len(v)}" for k, v in agents.items() if v),
+            episodes=episodes, tv_ratio=f"{TV_RATIO:g}",
+            verdict="\n".join(verdict_lines(goals, st, agents[MIX_AGENT])),
+            iqm=_iqm_table(st, agents), goals=_goal_table(goals) if goals else "(no adaptive-ppo run)",
+            training="\n".join(training))
+        (tmp / "README.md").write_text(text + "\n")
+    return out
+
+
+def _train_time(run: Run) -> str:
+    import json
+
+    path = run.path / "train_time.json"
+    if not path.is_file():
+        return "no train_time.json"
+    record = json.loads(path.read_text())
+    return f"{record['timesteps']:,} agent steps in {record['seconds']:.0f} s ({record['machine']})"
+
+
+def _figure(st: Mapping[str, Mapping[str, Standing]], agents: Mapping[str, Sequence[str]],
+            path: Path) -> None:
+    """Each seed's score per condition (dots) beside the tuned peers and the oracles."""
+    from ffsm_lab import plots
+
+    fig, axes = plots.new_figure(1, 1, figsize=(9, 4.5))
+    ax = axes[0, 0]
+    for k, case in enumerate(CONDITIONS):
+        for j, (agent, labels) in enumerate(agents.items()):
+            y = [st[case][lab].score.value for lab in labels]
+            ax.scatter(np.full(len(y), k + 0.15 * (j - 0.5)), y, s=18, color=f"C{j}",
+                       label=f"{agent} (one dot a seed)" if k == 0 else None)
+        for j, peer in enumerate((*TUNED, *oracles(case))):
+            label = peer if (k == 0 and j < 2) or (k == 1 and j >= 2) else None
+            if label is not None and j >= 2:
+                label = "its oracles (TD-LnSMC, TDE)" if j == 2 else None
+            ax.hlines(st[case][peer].score.value, k - 0.35, k + 0.35, color=f"C{2 + min(j, 3)}",
+                      linestyles="-" if j < 2 else ":", label=label)
+    ax.axhline(1.0, color="0.5", lw=0.8, label="TD-LnSMC (table 2 gains)")
+    ax.set_xticks(range(len(CONDITIONS)), [c.replace("deployment-", "") for c in CONDITIONS])
+    ax.set_xlabel("condition (held-out episodes)")
+    ax.set_ylabel("score: mean of summed IAE and IATE ratios to TD-LnSMC [-]")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    plots.save(fig, path)
+
