@@ -41,6 +41,8 @@ from ffsm_gym.task import (
 PARALLEL_MIN_BATCH: Final = 128
 #: Whether batches of at least :data:`PARALLEL_MIN_BATCH` spread over the threads by default.
 PARALLEL_DEFAULT: Final = True
+#: Measurement-noise steps drawn ahead per sub-environment (:meth:`FFSMTrackVectorEnv.step`).
+NOISE_BLOCK: Final = 256
 
 
 def _check_parallel(parallel: bool | None) -> bool:
@@ -178,6 +180,12 @@ class FFSMTrackVectorEnv(VectorEnv):
         self._obs = np.zeros((b, *self.single_observation_space.shape), np.float32)
         self._needs_reset = np.zeros(b, dtype=bool)
         self._rngs = [seeding.np_random()[0] for _ in range(b)]
+        # Measurement noise is drawn ahead, NOISE_BLOCK steps per sub-env at a time (one numpy call
+        # instead of one per step); before its RNG draws anything else the sub-env's RNG is put where
+        # step-by-step draws would have left it (:meth:`_sync_noise`), so the values are the same.
+        self._noise_buf = np.zeros((b, NOISE_BLOCK, 2, n)) if self._noisy else None
+        self._noise_pos = np.full(b, NOISE_BLOCK, np.int64)
+        self._noise_state: list[Any] = [None] * b
         #: Each sub-environment's unknown dynamics and disturbance of its current episode.
         self.conditions: list[tuple[Any, Any]] = [self.template.episode_conditions] * b
         #: Each sub-environment's reference and start state of its current episode.
@@ -208,6 +216,7 @@ class FFSMTrackVectorEnv(VectorEnv):
         for i in idx:
             if seeds[i] is not None:  # as Env.reset: without a seed the RNG carries on
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
+                self._noise_pos[i] = NOISE_BLOCK  # the drawn-ahead noise belonged to the old RNG
         self._reset_envs(idx, options)
         return self._obs, {"q": self._q.copy(), "qdot": self._qdot.copy(), "t": self._k * self.dt}
 
@@ -236,6 +245,7 @@ class FFSMTrackVectorEnv(VectorEnv):
         tpl = self.template
         # Fresh arrays: the old ones are views of a step record already handed out in ``infos``.
         self._q, self._qdot, self._obs = self._q.copy(), self._qdot.copy(), self._obs.copy()
+        self._sync_noise(idx)
         for i in idx:
             if tpl.randomization is not None:
                 row = tpl.sample_plant(self._rngs[i])
@@ -264,10 +274,38 @@ class FFSMTrackVectorEnv(VectorEnv):
         return ReferenceTable(self._reference.params[idx], self._reference.table[idx])
 
     def _noise(self, idx: np.ndarray) -> np.ndarray:
-        """Measurement noise ``(len(idx), 2, n)``, each row from its sub-environment's RNG and sensors."""
+        """Measurement noise ``(len(idx), 2, n)``, each row from its sub-environment's RNG and sensors.
+
+        Rows come from each sub-env's block drawn ahead (refilled when used up): the values of one
+        draw per step, in order.
+        """
         if len(idx) == 0 or not self._noisy:  # none: every sub-env resets this step, or no sensor is noisy
             return np.zeros((len(idx), 2, self._n))
-        return np.stack([self.template.draw_noise(self._rngs[i], self.episode_deployments[i]) for i in idx])
+        idx = np.asarray(idx)
+        for i in idx[self._noise_pos[idx] >= NOISE_BLOCK]:
+            self._noise_state[i] = self._rngs[i].bit_generator.state
+            self._noise_buf[i] = self.template.draw_noise(self._rngs[i], self.episode_deployments[i],
+                                                          NOISE_BLOCK)
+            self._noise_pos[i] = 0
+        out = self._noise_buf[idx, self._noise_pos[idx]]
+        self._noise_pos[idx] += 1
+        return out
+
+    def _sync_noise(self, idx: np.ndarray) -> None:
+        """Put the RNGs of sub-envs ``idx`` where drawing their noise step by step would have left them.
+
+        A block drawn ahead is given back: the RNG returns to the block's start and draws the rows used
+        (the same values, the same state after), and the rest of the block is dropped.
+        """
+        if self._noise_buf is None:
+            return
+        for i in np.asarray(idx):
+            used = self._noise_pos[i]
+            if used < NOISE_BLOCK:
+                self._rngs[i].bit_generator.state = self._noise_state[i]
+                if used:
+                    self.template.draw_noise(self._rngs[i], self.episode_deployments[i], int(used))
+                self._noise_pos[i] = NOISE_BLOCK
 
 
     @property
@@ -357,6 +395,7 @@ class FFSMTrackVectorEnv(VectorEnv):
             count = min(block, steps - first)
             noise = np.zeros((count, b, 2, n))
             if self._noisy:
+                self._sync_noise(np.flatnonzero(rec.active))
                 for i in np.flatnonzero(rec.active):
                     noise[:, i] = self.template.draw_noise(self._rngs[i], self.episode_deployments[i], count)
             run_block(loop, noise, first, count, rec)
@@ -391,6 +430,7 @@ class FFSMTrackVectorEnv(VectorEnv):
         b, n = self.num_envs, self._n
         noise = np.zeros((steps, b, 2, n))
         if self._noisy:
+            self._sync_noise(np.arange(b))
             for i in range(b):
                 noise[:, i] = self.template.draw_noise(self._rngs[i], self.episode_deployments[i], steps)
         # Fresh arrays: the old ones may be views of a step record already handed out in ``infos``.

@@ -852,3 +852,30 @@ def test_rl_zoo3_trains_the_registered_residual_envs(tmp_path, algo, env_id, ext
     [model] = (tmp_path / "logs" / algo).glob(f"{env_id}_*/{env_id}.zip")
     with zipfile.ZipFile(model) as z:
         assert "policy.pth" in z.namelist()
+
+
+@pytest.mark.slow
+def test_the_shipped_model_reproduces_its_committed_deployment_ratios_to_the_printed_precision():
+    """The compiled residual loop changed nothing the shipped agent does, to the report's precision.
+
+    The delayed, noisy corner of ``reports/deployment/metrics.csv`` (written by the code before the
+    compiled agent period), all 50 episodes in one batch as the report ran them: the mean summed IAE,
+    IATE and torque-variation ratios to TD-LnSMC agree to the printed three decimals. (They are not
+    bit-identical: the committed rows differ from today's by up to 5e-4 per episode metric, with the
+    code before the change as with the code after it, which agree with each other exactly: the policy
+    network's floating-point results are not reproducible across processes to the last bit, and a
+    chattering loop amplifies them.)
+    """
+    from ffsm_lab.evaluate import evaluate_policy
+    from ffsm_lab.records import mean_ratio, read_metrics_csv
+    from ffsm_lab.registry import get_case
+
+    case = "deployment-noisy-delayed"
+    committed = [r for r in read_metrics_csv(ROOT / "reports" / "deployment" / "metrics.csv")
+                 if r.case == case]
+    reference = [r for r in committed if r.policy == "tdlnsmc"]
+    old = [r for r in committed if r.policy == "residual-ppo"]
+    new = evaluate_policy("residual-ppo", get_case(case), 50, progress=False, keep_trajectories=()).rows
+    for metric in ("IAE", "IATE", "torque_tv"):
+        ratios = [round(mean_ratio(rows, reference, metric), 3) for rows in (new, old)]
+        assert ratios[0] == ratios[1], metric

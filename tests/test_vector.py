@@ -6,6 +6,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import ffsm_gym  # noqa: F401
+from ffsm_gym.deployment import DeploymentRandomization
 from ffsm_gym.env import FFSMTrackEnv
 from ffsm_gym.randomization import Randomization, ReferenceRandomization, scenario_kwargs
 from ffsm_gym.vector import FFSMTrackVectorEnv
@@ -180,3 +181,36 @@ def test_infos_of_a_past_step_stay_unchanged():
 def test_bad_input(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+@pytest.mark.parametrize("block", [1, 7, 256])
+def test_noise_drawn_ahead_in_blocks_is_the_single_env_s_across_autoresets(monkeypatch, block):
+    """Noise drawn ``NOISE_BLOCK`` steps ahead is the single env's, and so are the RNG's later draws.
+
+    The later draws: the next episode's plant, reference and sensors. Deployment mix (noise level drawn per episode), 50-step episodes, 130 steps: two autoresets, each
+    in the middle of a block for ``block = 7`` (the RNG is put back and redrawn to where the block was
+    used).
+    """
+    import ffsm_gym.vector as vector
+
+    monkeypatch.setattr(vector, "NOISE_BLOCK", block)
+    kwargs = {"randomization": Randomization(), "reference_randomization": ReferenceRandomization(),
+              "deployment": DeploymentRandomization(), "duration": 0.05}
+    steps, seed = 130, 21
+    vec = FFSMTrackVectorEnv(3, **kwargs)
+    actions = np.random.default_rng(1).uniform(-1, 1, (steps, 3, 3))
+    trace = [vec.reset(seed=seed)[0]]
+    trace += [vec.step(actions[k])[0] for k in range(steps)]
+    for i in range(3):
+        env = FFSMTrackEnv(**kwargs)
+        obs, _ = env.reset(seed=seed + i)
+        np.testing.assert_array_equal(obs, trace[0][i])
+        resets, pending = 0, False
+        for k in range(steps):
+            if pending:  # the batch resets on the step after the end (NEXT_STEP), ignoring its action
+                (obs, _), pending, resets = env.reset(), False, resets + 1
+            else:
+                obs, _, term, trunc, _ = env.step(actions[k, i])
+                pending = term or trunc
+            np.testing.assert_array_equal(obs, trace[k + 1][i])
+        assert resets == 2

@@ -25,6 +25,8 @@ from ffsm_lab.backends import BACKENDS, Backend
 from ffsm_lab.cli import MAX_SEED, integer, seed_list
 from ffsm_lab.commands.common import announce_compilation
 
+#: The ids whose runs the adaptive report compares (trained on the deployment mix).
+DEPLOYMENT_TRAINED: Final = ("FFSMAdaptive-v0", "FFSMResidualMix-v0")
 #: Options a resume takes from its checkpoint's ``config.json``, so refuses (their parser default is
 #: ``None``, so an explicit value can be told from none; :class:`TrainSettings` fills in the defaults).
 RESUME_FIXED: Final = ("env_id", "algo", "seed", "n_envs", "hyperparams", "eval_freq", "validation_episodes")
@@ -285,6 +287,7 @@ def main(argv: list[str] | None = None, *, root: Path | None = None) -> int:
     if len(run_dirs) > 1:
         parent = Path(command.settings.out)
         print(f"{len(run_dirs)} runs in {wall:.1f} s; next: compare them with the peers (the stats extra):")
-        print("  " + shlex.join([*shlex.split(evaluate), "report", "residual", "--runs", str(parent),
+        report = "adaptive" if command.settings.env_id in DEPLOYMENT_TRAINED else "residual"
+        print("  " + shlex.join([*shlex.split(evaluate), "report", report, "--runs", str(parent),
                                  "--out", str(parent / "report")]))
     return 0
