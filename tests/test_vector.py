@@ -187,9 +187,9 @@ def test_bad_input(call, match):
 def test_noise_drawn_ahead_in_blocks_is_the_single_env_s_across_autoresets(monkeypatch, block):
     """Noise drawn ``NOISE_BLOCK`` steps ahead is the single env's, and so are the RNG's later draws.
 
-    The later draws: the next episode's plant, reference and sensors. Deployment mix (noise level drawn per episode), 50-step episodes, 130 steps: two autoresets, each
-    in the middle of a block for ``block = 7`` (the RNG is put back and redrawn to where the block was
-    used).
+    The later draws: the next episode's plant, reference and sensors. Deployment mix (noise level
+    drawn per episode), 50-step episodes, 130 steps: two autoresets, each in the middle of a block for
+    ``block = 7`` (the RNG is put back and redrawn to where the block was used).
     """
     import ffsm_gym.vector as vector
 
