@@ -239,17 +239,41 @@ def run_adaptive_report(run_paths: Sequence[str | Path], out_dir: str | Path, ep
     Raises:
         ValueError: if no run of ``adaptive-ppo`` or ``residual-ppo-mix`` is found.
     """
+    runs = _agent_runs(run_paths)
+    return write_report(out_dir, runs, evaluate(runs, episodes, backend), episodes, plots, command)
+
+
+def _agent_runs(run_paths: Sequence[str | Path]) -> list[Run]:
     runs = [r for r in find_runs(run_paths) if r.agent in (AGENT, MIX_AGENT)]
     if not runs:
         raise ValueError(f"no {AGENT} or {MIX_AGENT} run in {[str(p) for p in run_paths]}")
-    rows = evaluate(runs, episodes, backend)
+    return runs
+
+
+def rerender(report_dir: str | Path, plots: bool = True) -> Path:
+    """Write the report again from its own ``metrics.csv`` and ``runs/`` (no episode runs).
+
+    For a change of its prose or figures.
+    """
+    from ffsm_lab.records import read_metrics_csv
+
+    report_dir = Path(report_dir)
+    rows = read_metrics_csv(report_dir / "metrics.csv")
+    episodes = max(r.episode for r in rows if r.case == CONDITIONS[0]) + 1
+    command = (report_dir / "README.md").read_text().split("`", 2)[1]
+    return write_report(report_dir, _agent_runs([report_dir / "runs"]), rows, episodes, plots, command)
+
+
+def write_report(out_dir: str | Path, runs: Sequence[Run], rows: Sequence[MetricRow], episodes: int,
+                 plots: bool = True, command: str = COMMAND) -> Path:
+    """Write ``out_dir`` (README.md, metrics.csv, runs/, figures/) from the evaluation rows."""
     st = standings(rows)
     agents = {name: [r.label for r in runs if r.agent == name] for name in (AGENT, MIX_AGENT)}
     goals = [seed_goals(rows, st, lab) for lab in agents[AGENT]]
     out = Path(out_dir)
     with atomic_directory(out, replace=True) as tmp:
         write_metrics_csv(tmp / "metrics.csv", rows)
-        archive_runs([r.path for r in runs], tmp / "runs")
+        archive_runs([r.path for r in runs], tmp / "runs")  # from the archive itself: copied again
         if plots:
             _figure(st, agents, tmp / "figures" / "scores.png")
         training = [f"- `{r.label}`: {_train_time(r)}" for r in runs]
@@ -286,15 +310,14 @@ def _figure(st: Mapping[str, Mapping[str, Standing]], agents: Mapping[str, Seque
             ax.scatter(np.full(len(y), k + 0.15 * (j - 0.5)), y, s=18, color=f"C{j}",
                        label=f"{agent} (one dot a seed)" if k == 0 else None)
         for j, peer in enumerate((*TUNED, *oracles(case))):
-            label = peer if (k == 0 and j < 2) or (k == 1 and j >= 2) else None
-            if label is not None and j >= 2:
-                label = "its oracles (TD-LnSMC, TDE)" if j == 2 else None
-            ax.hlines(st[case][peer].score.value, k - 0.35, k + 0.35, color=f"C{2 + min(j, 3)}",
+            names = (*TUNED, "oracle: TD-LnSMC tuned on the corner", "oracle: TDE tuned on the corner")
+            label = names[j] if (k == 0 and j < 2) or (k == 1 and j >= 2) else None
+            ax.hlines(st[case][peer].score.value, k - 0.35, k + 0.35, color=f"C{2 + j}",
                       linestyles="-" if j < 2 else ":", label=label)
     ax.axhline(1.0, color="0.5", lw=0.8, label="TD-LnSMC (table 2 gains)")
     ax.set_xticks(range(len(CONDITIONS)), [c.replace("deployment-", "") for c in CONDITIONS])
     ax.set_xlabel("condition (held-out episodes)")
-    ax.set_ylabel("score: mean of summed IAE and IATE ratios to TD-LnSMC [-]")
+    ax.set_ylabel("score (IAE and IATE ratios to TD-LnSMC) [-]")
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     path.parent.mkdir(parents=True, exist_ok=True)
     plots.save(fig, path)

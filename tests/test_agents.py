@@ -832,6 +832,8 @@ def test_bad_hyperparameter_file_names_the_key_and_the_file(tmp_path):
     # TQC's default critics (5 x 25 quantiles, 256 x 256) made its 64 updates most of the test's time
     ("tqc", "FFSMResidualTDE-v0", "  learning_starts: 64\n  batch_size: 64\n  buffer_size: 1000\n"
      "  policy_kwargs: \"dict(net_arch=[16], n_critics=2, n_quantiles=5)\"\n"),
+    # the adaptive agent's id: a batch of one of its training env (agents.adaptive)
+    ("ppo", "FFSMAdaptive-v0", "  n_steps: 64\n  batch_size: 64\n  n_epochs: 1\n"),
 ])
 def test_rl_zoo3_trains_the_registered_residual_envs(tmp_path, algo, env_id, extra):
     """rl-zoo3 as a client: its own training script, our registered id, a file in our layout."""
@@ -843,7 +845,9 @@ def test_rl_zoo3_trains_the_registered_residual_envs(tmp_path, algo, env_id, ext
     hp = tmp_path / f"{algo}.yml"
     hp.write_text(f"{env_id}:\n  n_envs: 2\n  n_timesteps: 128\n  policy: MlpPolicy\n{extra}"
                   "  normalize: \"{'norm_obs': True, 'norm_reward': True}\"\n"
-                  "  env_kwargs:\n    period: 10\n    randomize: true\n")
+                  "  env_kwargs:\n    period: 10\n    randomize: true\n"
+                  + ("    deployment: true\n    schedule: [k1, k_reach, tde_alpha]\n    relative: false\n"
+                     "    score_reward: true\n    duration: 0.5\n" if env_id == "FFSMAdaptive-v0" else ""))
     done = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env_id,
                            "--gym-packages", "agents", "-conf", str(hp), "--eval-freq", "-1",
                            "--log-folder", str(tmp_path / "logs"), "--seed", "0"],

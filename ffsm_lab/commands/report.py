@@ -70,7 +70,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                    "residual = trained agents (--runs) against the peers; deployment = every policy "
                    "under the deployment conditions")
     p.add_argument("--rerender", action="store_true",
-                   help="deployment: write the report again from its own metrics.csv (no episode runs)")
+                   help="deployment, adaptive: write the report again from its own metrics.csv (no "
+                        "episode runs)")
     p.add_argument("--update", nargs="+", default=None, metavar="NAME",
                    help="deployment: evaluate only these policies anew (or add them) and keep the others' "
                         "rows from the report's metrics.csv")
@@ -118,6 +119,12 @@ def run(parser: argparse.ArgumentParser, args: argparse.Namespace, where: Locati
             splice_summary(where.readme, out)  # the repository's report: its summary goes in the README
             print(f"updated the deployment summary of {where.readme}")
         print(f"next: read {Path(out) / 'README.md'}")
+        return 0
+    if args.report == "adaptive" and args.rerender:
+        from ffsm_lab.adaptive_report import rerender as rerender_adaptive
+
+        out = rerender_adaptive(args.out or where.reports / "adaptive", plots=not args.no_plots)
+        print(f"wrote {out} in {time.perf_counter() - start:.1f} s")
         return 0
     if not args.runs:
         parser.error(f"report {args.report} needs --runs DIR [DIR ...] (train.py's run directories)")
