@@ -236,9 +236,10 @@ def format_summary(summary: RunSummary, wall: float | None = None,
     model = summary.run_dir if summary.best is not None or summary.final is not None else None
     if model is not None:
         policy = policy_of(summary.env_id)
-        lines.append("next: evaluate it on the held-out randomized case:")
+        case = "deployment" if summary.env_id in DEPLOYMENT_TRAINED else "randomized"
+        lines.append(f"next: evaluate it on the held-out {case} case:")
         lines.append("  " + shlex.join([*shlex.split(evaluate), "--policy", policy, "--model", str(model),
-                                        "--scenario", "randomized", "--episodes", "50"]))
+                                        "--scenario", case, "--episodes", "50"]))
     return "\n".join(lines)
 
 
