@@ -167,17 +167,25 @@ class ResidualCore:
         Returns:
             A :class:`PeriodResult`. Elements that end mid-period stop accumulating; their
             ``obs`` is the last one of their episode. The caller resets them and calls :meth:`begin`.
+
+        Raises:
+            ValueError: with ``score_reward``: its base episodes run ahead, in the batched env only
+                (:meth:`period_compiled`; ``FFSMAdaptive-v0`` is a batch of one).
         """
+        if self.config.score_reward:
+            raise ValueError("score_reward=True runs the base's episode ahead of the agent's, which only "
+                             "the batched env does (agents.vec_env.ResidualVecEnv; "
+                             "gymnasium.make('FFSMAdaptive-v0') is a batch of one)")
         self.decide(obs, action)
         b = self.memory.base.shape[0]
         sums = period_sums(b)
         last_obs = np.array(obs, dtype=np.float32)
+        relative = self.config.relative
+        shadow = ("q_base", "tau_base") if relative else ("q", "tau")
         for k in range(self.config.period):
             if k > 0:
                 self.begin(last_obs, np.zeros(b, dtype=bool), ~sums.finished)
             new_obs, term, trunc, info = step(self.command())
-            relative = self.config.relative
-            shadow = ("q_base", "tau_base") if relative else ("q", "tau")
             score_rows(self.memory, self.constants, sums, info["q"], info[shadow[0]],
                        np.ascontiguousarray(new_obs[:, 2 * self.n:3 * self.n]), info["tau"], info[shadow[1]],
                        relative)

@@ -437,15 +437,16 @@ def reward_row(rs, rc, sums, period, offset, i):
         size += a * a
         change += abs(a - rs.previous_action[i, j])
     r = sums.reward
-    r[0, i] = rc.w_sq * (sums.sq_base[i] - sums.sq[i]) / period
-    r[1, i] = rc.w_abs * (sums.ab_base[i] - sums.ab[i]) / period
-    r[2, i] = -rc.w_residual * size
-    r[3, i] = -rc.w_change * change
-    r[4, i] = -rc.w_variation * sums.variation[i] / period
     if rc.score:
         r[0, i] = 0.0
         r[1, i] = offset - sums.score[i] - (1.0 if sums.terminated[i] else 0.0)
         r[4, i] = -rc.w_variation * sums.excess[i]
+    else:
+        r[0, i] = rc.w_sq * (sums.sq_base[i] - sums.sq[i]) / period
+        r[1, i] = rc.w_abs * (sums.ab_base[i] - sums.ab[i]) / period
+        r[4, i] = -rc.w_variation * sums.variation[i] / period
+    r[2, i] = -rc.w_residual * size
+    r[3, i] = -rc.w_change * change
     r[5, i] = r[0, i] + r[1, i] + r[2, i] + r[3, i] + r[4, i]
 
 

@@ -102,6 +102,7 @@ class ResidualVecEnv(VecEnv):
         # The score reward's base episodes: the same plants under the base alone, run ahead of the agent's.
         self.base_physics = training_plants(num_envs, tuple(scenarios), of, **env_kwargs) \
             if self.config.score_reward else None
+        self._base_law = base_controller(self.config, tpl) if self.config.score_reward else None
         n = tpl.chain.n_dof
         obs_space = spaces.Box(-np.inf, np.inf, (observation_size(n, self.config),), np.float32)
         super().__init__(num_envs, obs_space,
@@ -143,8 +144,7 @@ class ResidualVecEnv(VecEnv):
         if self.base_physics is None:
             return
         self.base_physics.reset(seed=list(seeds), options={"reset_mask": rows})
-        law = base_controller(self.config, self.base_physics.template)
-        rec = self.base_physics.run_compiled(law.compiled_law(self.num_envs), rows=rows)
+        rec = self.base_physics.run_compiled(self._base_law.compiled_law(self.num_envs), rows=rows)
         dt = self.base_physics.dt
         weights = self.core.memory.score_weight
         for i in np.flatnonzero(rows):

@@ -25,6 +25,7 @@ from typing import Final, NamedTuple
 
 import numpy as np
 
+from baselines import CONTROLLERS
 from ffsm_gym.files import atomic_directory
 from ffsm_gym.metrics import MetricRow
 from ffsm_lab.backends import Backend, run_units
@@ -50,9 +51,9 @@ _TEXT: Final = blocks("ffsm_lab", "adaptive.md")
 
 
 def oracles(case: str) -> tuple[str, ...]:
-    """The two oracles of a corner case (tuned on that corner alone); none for the mix."""
+    """The registered oracles of a corner case (each tuned on that corner alone); none for the mix."""
     corner = case.removeprefix("deployment-")
-    return () if corner == case else (f"tdlnsmc-oracle-{corner}", f"tdlnsmc-tde-oracle-{corner}")
+    return () if corner == case else tuple(n for n in CONTROLLERS if n.endswith(f"-oracle-{corner}"))
 
 
 class _Unit(NamedTuple):

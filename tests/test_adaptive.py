@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import agents  # noqa: E402, F401
-from agents.env import residual_setup  # noqa: E402
+from agents.env import ResidualTrackEnv, residual_setup  # noqa: E402
 from agents.interface import CONTEXT_FIELDS, SCHEDULABLE, ResidualConfig, observation_fields  # noqa: E402
 from agents.policy import ResidualPolicy  # noqa: E402
 from agents.training import DEFAULT_HYPERPARAMS, load_hyperparams  # noqa: E402
@@ -172,6 +172,15 @@ def test_the_registered_adaptive_env_runs_as_a_gymnasium_env():
 def test_bad_adaptive_settings_are_refused_by_name(fields, message):
     with pytest.raises(ValueError, match=message):
         ResidualConfig(**fields)
+
+
+def test_the_wrapper_stepping_plants_from_python_refuses_the_score_reward():
+    """Only the batched env runs the base's episode ahead; the Python period would score nothing."""
+    config, _, _ = adaptive_setup()
+    env = ResidualTrackEnv(gym.make("FFSMTrack-v0", duration=DURATION), config)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="score_reward=True runs the base's episode ahead"):
+        env.step(np.zeros(config.action_size(3)))
 
 
 def test_deployment_training_refuses_a_fixed_noise_level():
