@@ -86,6 +86,7 @@ class ResidualCore:
                  torque_limit: np.ndarray) -> None:
         self.controller = controller
         self.config = config
+        _check_schedulable(config.schedule, controller)
         self.n = controller.n_dof
         self.dt = controller.dt
         self.torque_limit = np.asarray(torque_limit, dtype=np.float64)
@@ -225,3 +226,18 @@ class ResidualCore:
         """The shadows flagged in ``mask`` ``(B,)`` start an episode (:meth:`period_compiled`)."""
         if self._runner is not None:
             self._runner.shadow_start[mask] = True
+
+
+def _check_schedulable(schedule: tuple[str, ...], controller: SlidingModeController[Any]) -> None:
+    """Raise ``ValueError`` naming a scheduled parameter the base law does not use.
+
+    A multiplier on a parameter that is zero (or on the time-delay estimate's filter and bound when
+    the law has no estimate) would be an action with no effect, so a schedule names only parameters
+    of the base law.
+    """
+    spec = controller.spec
+    unused = [name for name in schedule
+              if (name.startswith("tde_") and not spec.tde) or float(getattr(spec, name)) == 0.0]
+    if unused:
+        raise ValueError(f"schedule names {unused}, which the base law {type(controller).__name__} does not "
+                         f"use (zero, or no time-delay estimate); schedule only its own parameters")

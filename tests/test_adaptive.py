@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import agents  # noqa: E402, F401
-from agents.env import ResidualTrackEnv, residual_setup  # noqa: E402
+from agents.env import ADAPTIVE_IDS, ResidualTrackEnv, residual_setup  # noqa: E402
 from agents.interface import CONTEXT_FIELDS, SCHEDULABLE, ResidualConfig, observation_fields  # noqa: E402
 from agents.policy import ResidualPolicy  # noqa: E402
 from agents.training import DEFAULT_HYPERPARAMS, load_hyperparams  # noqa: E402
@@ -30,10 +30,10 @@ from ffsm_gym.vector import FFSMTrackVectorEnv  # noqa: E402
 DURATION = 0.3  # [s] 30 agent periods
 
 
-def adaptive_setup(**overrides):
-    """The shipped recipe's task (``ppo.yml``'s ``FFSMAdaptive-v0`` section), with ``overrides``."""
-    params = load_hyperparams(DEFAULT_HYPERPARAMS, "FFSMAdaptive-v0")
-    kwargs = {**gym.spec("FFSMAdaptive-v0").kwargs, **params["env_kwargs"], **overrides}
+def adaptive_setup(env_id="FFSMAdaptive-v0", **overrides):
+    """The recipe's task (``ppo.yml``'s section of ``env_id``, the shipped one by default), with ``overrides``."""
+    params = load_hyperparams(DEFAULT_HYPERPARAMS, env_id)
+    kwargs = {**gym.spec(env_id).kwargs, **params["env_kwargs"], **overrides}
     return residual_setup(**kwargs)
 
 
@@ -57,20 +57,21 @@ def true_states(vec, actions):
         states.append(vec.physics._q[:vec.num_envs].copy())
 
 
-def test_a_zero_schedule_is_the_tuned_peer_bit_for_bit():
+@pytest.mark.parametrize(("env_id", "base"), sorted(ADAPTIVE_IDS.items()))
+def test_a_zero_schedule_is_the_tuned_peer_bit_for_bit(env_id, base):
     """Zero actions: multipliers exactly 1 and no residual, so the plants run the base law itself.
 
     The oracle is the base controller's own compiled loop on the same episodes (seeds), under the
-    deployment mix's drawn sensors and actuators: its true angles at every period's end.
+    deployment mix's drawn sensors and actuators: its true angles at every period's end. Both bases.
     """
-    config, physics, scenarios = adaptive_setup(scenarios=["random-reference"])
+    config, physics, scenarios = adaptive_setup(env_id, scenarios=["random-reference"])
     vec = ResidualVecEnv(3, config, scenarios=scenarios, fixed_seeds=[11, 12, 13], duration=DURATION,
                          **physics)
     vec.reset()
     states = true_states(vec, np.zeros((3, config.action_size(3)), np.float32))
     plants = FFSMTrackVectorEnv(3, scenarios=list(scenarios) * 3, duration=DURATION, **physics)
     plants.reset(seed=[11, 12, 13])
-    rec = plants.run_compiled(make_controller(TUNED_TDE, plants).compiled_law(3))
+    rec = plants.run_compiled(make_controller(base, plants).compiled_law(3))
     np.testing.assert_array_equal(states, rec.q[10:len(states) * 10 + 1:10])
 
 
@@ -172,6 +173,14 @@ def test_the_registered_adaptive_env_runs_as_a_gymnasium_env():
 def test_bad_adaptive_settings_are_refused_by_name(fields, message):
     with pytest.raises(ValueError, match=message):
         ResidualConfig(**fields)
+
+
+def test_a_schedule_of_a_parameter_the_base_law_lacks_is_refused_by_name():
+    """TD-LnSMC tuned has no time-delay estimate: a multiplier on its filter would do nothing."""
+    config, physics, scenarios = adaptive_setup("FFSMAdaptiveTuned-v0", schedule=["k1", "tde_bound"],
+                                                scenarios=["constant"])
+    with pytest.raises(ValueError, match=r"schedule names \['tde_bound'\], which the base law TDLnSMC"):
+        ResidualVecEnv(1, config, scenarios=scenarios, fixed_seeds=[0], duration=DURATION, **physics)
 
 
 def test_the_wrapper_stepping_plants_from_python_refuses_the_score_reward():

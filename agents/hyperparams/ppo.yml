@@ -68,6 +68,25 @@ FFSMAdaptive-v0:
     w_change: 0.0
     w_variation: 1.0
 
+FFSMAdaptiveTuned-v0:
+  # The adaptive agent's recipe on the other base the design measures: TD-LnSMC tuned on the deployment
+  # mix (tdlnsmc-tuned, from the id), whose law has no time-delay estimate, so the schedule is its four
+  # gains (docs/adaptive_agent.md, "Which base").
+  <<: *residual
+  env_kwargs:
+    period: 10
+    residual_limit: 50.0
+    randomize: true
+    deployment: true
+    scenarios: [time-varying, constant, random-reference, random-reference]
+    schedule: [k1, k2, beta, k_reach]
+    period_means: true
+    relative: false
+    score_reward: true
+    w_residual: 0.0
+    w_change: 0.0
+    w_variation: 1.0
+
 FFSMResidualMix-v0:
   # The mission's agent (FFSMResidual-v0's recipe unchanged) trained on the deployment mix: sensors and
   # actuators drawn per episode (docs/adaptive_agent.md, "The residual agent on the mix").
