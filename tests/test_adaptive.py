@@ -31,7 +31,7 @@ DURATION = 0.3  # [s] 30 agent periods
 
 
 def adaptive_setup(env_id="FFSMAdaptive-v0", **overrides):
-    """The recipe's task (``ppo.yml``'s section of ``env_id``, the shipped one by default), with ``overrides``."""
+    """The task of ppo.yml's section of ``env_id`` (the shipped agent's by default), with ``overrides``."""
     params = load_hyperparams(DEFAULT_HYPERPARAMS, env_id)
     kwargs = {**gym.spec(env_id).kwargs, **params["env_kwargs"], **overrides}
     return residual_setup(**kwargs)
