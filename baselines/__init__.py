@@ -13,7 +13,7 @@ from baselines.controllers import (
     SlidingModeController,
     TDLnSMC,
 )
-from baselines.fractional import ShortMemoryGL, gl_apply, gl_weights
+from baselines.fractional import GL_SCHEMES, ShortMemoryGL, gl_apply, gl_modes, gl_weights
 from baselines.gains import (
     DEFAULT_PRESET,
     PRESETS,
@@ -34,6 +34,7 @@ from baselines.surfaces import (
 )
 
 __all__ = [
+    "GL_SCHEMES",
     "CONTROLLERS",
     "DEFAULT_PRESET",
     "FOSMC",
@@ -57,6 +58,7 @@ __all__ = [
     "TDLnSMCGains",
     "TimeDelaySurface",
     "gl_apply",
+    "gl_modes",
     "gl_weights",
     "make_controller",
 ]

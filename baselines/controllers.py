@@ -393,7 +393,10 @@ class FOSMC(SlidingModeController[FOSMCGains]):
     20 s episode at 1 ms, i.e. the exact GL sums: truncation changes the method (a window of
     ``L h`` seconds turns ``I^alpha`` into a windowed integral that forgets old errors). The
     measured effect of shorter windows and the cost of the full memory are in
-    ``docs/fosmc_memory.md``.
+    ``docs/fosmc_memory.md``. ``gl_scheme="modes"`` (the default) sums the last
+    :data:`~baselines.laws.GL_NEAR` samples directly and the older ones through exponential modes
+    fitted to the GL weights to ``1e-12`` (:func:`baselines.fractional.gl_modes`), so a step costs
+    ``O(1)`` whatever the memory; ``"direct"`` sums the whole window, ``O(memory)``.
 
     Args:
         nominal_model: see :class:`SlidingModeController`.
@@ -402,6 +405,7 @@ class FOSMC(SlidingModeController[FOSMCGains]):
         gains: see :class:`SlidingModeController`.
         memory: GL window length in samples (``>= episode length`` for the exact full memory), at
             most :data:`~ffsm_gym.task.MAX_EPISODE_STEPS`.
+        gl_scheme: how the GL sums are evaluated, one of :data:`baselines.fractional.GL_SCHEMES`.
     """
 
     name: ClassVar[str] = "fosmc"
@@ -409,31 +413,34 @@ class FOSMC(SlidingModeController[FOSMCGains]):
     gains_type: ClassVar[type[Gains]] = FOSMCGains
 
     def __init__(self, nominal_model: ChainModel, dt: float, torque_limit: float | np.ndarray,
-                 gains: FOSMCGains | None = None, memory: int = FOSMC_DEFAULT_MEMORY) -> None:
+                 gains: FOSMCGains | None = None, memory: int = FOSMC_DEFAULT_MEMORY,
+                 gl_scheme: str = "modes") -> None:
         too_long = isinstance(memory, int | np.integer) and not isinstance(memory, bool) \
             and memory > MAX_EPISODE_STEPS  # type and sign are checked by ShortMemoryGL
         if too_long:
             raise ValueError(f"memory must be at most {MAX_EPISODE_STEPS} samples (the longest episode, so "
                              f"the full memory), got {memory!r}")
         self.memory = memory
+        self.gl_scheme = gl_scheme
         super().__init__(nominal_model, dt, torque_limit, gains)
 
     @classmethod
     def from_env(cls, env: Any, /, preset: str = DEFAULT_PRESET, memory: int | None = None,
-                 **overrides: Any) -> Self:
+                 gl_scheme: str = "modes", **overrides: Any) -> Self:
         """Build the controller for ``env`` from a preset and overrides (see the base class).
 
         ``memory`` is the GL window [samples]; ``None`` takes the env's episode length
-        (``env.unwrapped.max_steps``), i.e. the exact full-memory GL sums.
+        (``env.unwrapped.max_steps``), i.e. the exact full-memory GL sums. ``gl_scheme``: see the class.
         """
         base = env.unwrapped
         memory = base.max_steps if memory is None else memory
         return cls(base.nominal_model, base.dt, base.torque_limit,
-                   cls.gains_type.preset(preset, **overrides), memory=memory)  # type: ignore[arg-type]
+                   cls.gains_type.preset(preset, **overrides), memory=memory,  # type: ignore[arg-type]
+                   gl_scheme=gl_scheme)
 
     def _make_surface(self) -> SlidingSurface:
         g = self.gains
-        return FractionalSurface(g.k1, g.k2, g.alpha, self.dt, self.memory)
+        return FractionalSurface(g.k1, g.k2, g.alpha, self.dt, self.memory, self.gl_scheme)
 
     def _reaching_gain(self) -> float:
         return self.gains.k3

@@ -18,13 +18,45 @@ for a derivative (``a > 0``) the tail shrinks like ``(L h)^(-a)``; for an integr
 does not shrink at all (the tail sum diverges), so a truncated fractional integral of a signal
 with a non-zero mean is a *windowed* integral over the last ``L h`` seconds. What that does to the
 closed loop is measured, not assumed (see :class:`baselines.controllers.FOSMC`).
+
+**The far field as exponential modes.** For a fractional integral (``-1 < a < 0``, so ``a = -alpha``)
+the weights are a superposition of geometric sequences,
+
+    w_j = (sin(pi alpha) / pi) int_0^inf exp(-s j) exp(-s alpha) (1 - exp(-s))^(-alpha) ds,
+
+(the Beta integral of ``Gamma(j + alpha) / (Gamma(alpha) Gamma(j + 1))``). The trapezoidal rule in
+``u = ln s`` converges geometrically for this integrand, so ``w_j ~= sum_l c_l exp(-s_l j)`` with positive
+``c_l`` (:func:`gl_modes`), and each term of the sum is a one-pole recursion. The last
+:data:`~baselines.laws.GL_NEAR` samples are summed directly and the older ones through about 80 modes,
+so a sample costs ``O(1)`` instead of ``O(L)`` (``scheme="modes"``, the default for these orders). The
+modes are checked against the recursion's weights when built: their largest relative error on
+``j = N .. L-1`` is at most :data:`GL_MODE_TOLERANCE` (measured: ``2e-14`` to ``1.3e-13`` for
+``alpha`` in ``[0.001, 0.999]``), the size of the recursion's own rounding after a few thousand
+steps. ``scheme="direct"`` keeps the direct sum over the whole window.
 """
 
 from __future__ import annotations
 
+import math
+from functools import lru_cache
+from typing import Final
+
 import numpy as np
 
-from baselines.laws import gl_step
+from baselines.laws import GL_LANES, GL_NEAR, gl_step
+
+#: How the GL sum is evaluated: ``"modes"`` (the far field as exponential modes, where they apply) or
+#: ``"direct"`` (every weight of the window); see the module docstring.
+GL_SCHEMES: Final = ("modes", "direct")
+#: The largest relative error of the modes' weights to the recursion's that :func:`gl_modes` accepts.
+GL_MODE_TOLERANCE: Final = 1e-12
+#: The trapezoidal step in ``ln s`` of :func:`gl_modes` (its error falls like ``exp(-2 pi 1.3 / h)``).
+GL_MODE_STEP: Final = 0.3
+#: Modes with ``s L`` below this are merged into one (their first two moments kept); the merge's
+#: relative error is of order its square.
+GL_MODE_MERGE: Final = 1e-6
+#: Windows up to this many samples are summed directly (the modes pay off beyond a few ``GL_NEAR``).
+GL_MODE_MIN_MEMORY: Final = 4 * GL_NEAR
 
 
 def gl_weights(order: float, count: int) -> np.ndarray:
@@ -66,6 +98,70 @@ def gl_apply(order: float, f: np.ndarray, dt: float, memory: int | None = None) 
     return (dt ** (-order) * out).reshape(f.shape)
 
 
+def gl_modes(order: float, memory: int) -> np.ndarray:
+    """The far field of the GL weights of ``order`` over a window of ``memory`` samples, as exponential modes.
+
+    Returns the ``(3, K)`` array of :attr:`baselines.laws.LawSpec.gl_modes`: the rates ``r_l = exp(-s_l)``
+    and the weights ``c_l r_l^N`` and ``c_l r_l^L`` (``N`` = :data:`~baselines.laws.GL_NEAR`,
+    ``L = memory``), such that ``w_j ~= sum_l c_l r_l^j`` for ``N <= j < L``; ``K`` is padded with zero
+    modes to a multiple of :data:`~baselines.laws.GL_LANES`. ``K = 0`` (the direct sum) unless
+    ``-1 < order < 0`` and ``memory > GL_MODE_MIN_MEMORY``.
+
+    Raises:
+        ValueError: if ``order`` is not finite or ``memory`` is not a positive integer.
+        RuntimeError: if the modes miss the recursion's weights by more than :data:`GL_MODE_TOLERANCE`
+            (not met for any order in ``(-1, 0)`` tried; it guards the construction).
+    """
+    if not np.isfinite(order):
+        raise ValueError(f"order must be finite, got {order!r}")
+    memory = _check_memory(memory)
+    if not (-1.0 < order < 0.0) or memory <= GL_MODE_MIN_MEMORY:
+        return np.zeros((3, 0))
+    return _gl_modes(float(order), memory).copy()
+
+
+@lru_cache(maxsize=32)
+def _gl_modes(order: float, memory: int) -> np.ndarray:
+    alpha, h = -order, GL_MODE_STEP
+    # Trapezoidal nodes in u = ln s, from s = 45 / N (exp(-s N) is below 3e-20) down to s = eta / L.
+    u = np.arange(math.log(45.0 / GL_NEAR), math.log(GL_MODE_MERGE / memory), -h)[::-1]
+    c = _mode_weights(u, alpha, h)
+    # The nodes below u[0], to minus infinity, merged into one mode with their mass and mean rate:
+    # 400 explicitly, the rest a geometric tail (there c ~ h sin(pi alpha)/pi s^(1-alpha)).
+    tail = u[0] - h * np.arange(1, 401)
+    ct = _mode_weights(tail, alpha, h)
+    q0, q1 = math.exp(-h * (1.0 - alpha)), math.exp(-h * (2.0 - alpha))
+    end = h * math.sin(math.pi * alpha) / math.pi
+    m0 = ct.sum() + end * math.exp(tail[-1] * (1.0 - alpha)) * q0 / (1.0 - q0)
+    m1 = (ct * np.exp(tail)).sum() + end * math.exp(tail[-1] * (2.0 - alpha)) * q1 / (1.0 - q1)
+    s = np.concatenate(([m1 / m0], np.exp(u)))
+    c = np.concatenate(([m0], c))
+    # The check against the recursion's weights, on every j up to 4096 and 1024 log-spaced beyond.
+    w = gl_weights(order, memory)
+    j = np.arange(GL_NEAR, min(memory, 4096))
+    if memory > 4096:
+        j = np.unique(np.concatenate((j, np.geomspace(4096, memory - 1, 1024).astype(np.int64))))
+    approx = np.exp(-np.outer(j, s)) @ c
+    error = float(np.max(np.abs(approx - w[j]) / np.abs(w[j])))
+    if not error <= GL_MODE_TOLERANCE:
+        raise RuntimeError(f"the GL modes of order {order!r} over {memory} samples miss the weights by "
+                           f"{error:.2e} (tolerance {GL_MODE_TOLERANCE:g}); use scheme='direct'")
+    k = -len(s) % GL_LANES
+    rates, c = np.concatenate((np.exp(-s), np.zeros(k))), np.concatenate((c, np.zeros(k)))
+    s = np.concatenate((s, np.full(k, np.inf)))
+    out = np.stack((rates, c * np.exp(-s * GL_NEAR), c * np.exp(-s * memory)))
+    out.flags.writeable = False
+    return out
+
+
+def _mode_weights(u: np.ndarray, alpha: float, h: float) -> np.ndarray:
+    """The trapezoidal weights ``h F(u)`` of the nodes ``u = ln s`` (module docstring), for any ``s > 0``."""
+    s = np.exp(u)
+    small = s < 1e-8
+    ratio = np.where(small, 1.0 - s / 2.0, -np.expm1(-s) / np.where(small, 1.0, s))  # (1 - e^-s) / s
+    return h * math.sin(math.pi * alpha) / math.pi * np.exp(u * (1.0 - alpha) - s * alpha) * ratio ** (-alpha)
+
+
 class ShortMemoryGL:
     r"""Short-memory GL operator of order ``a`` and of order ``a + 1`` on a batched signal, ``O(L)``.
 
@@ -89,13 +185,18 @@ class ShortMemoryGL:
     The buffer is sized on the first push after construction or after :meth:`clear` without a
     mask; pushing a different batch shape after that raises.
 
+    With ``scheme="modes"`` (the default) and an order in ``(-1, 0)`` the samples older than
+    :data:`~baselines.laws.GL_NEAR` enter through exponential modes (:func:`gl_modes`), ``O(1)`` a sample;
+    ``scheme="direct"`` sums the whole window.
+
     Args:
         order: ``a`` (``< 0`` for a fractional integral of order ``-a``).
         dt: sample time ``h`` [s].
         memory: window length ``L`` [samples].
+        scheme: one of :data:`GL_SCHEMES`.
     """
 
-    def __init__(self, order: float, dt: float, memory: int) -> None:
+    def __init__(self, order: float, dt: float, memory: int, scheme: str = "modes") -> None:
         if not np.isfinite(order):
             raise ValueError(f"order must be finite, got {order!r}")
         if not (np.isfinite(dt) and dt > 0):
@@ -103,13 +204,19 @@ class ShortMemoryGL:
         self.order = float(order)
         self.dt = float(dt)
         self.memory = _check_memory(memory)
+        if not isinstance(scheme, str) or scheme not in GL_SCHEMES:
+            raise ValueError(f"scheme must be one of {GL_SCHEMES}, got {scheme!r}")
+        self.scheme = scheme
+        #: the far field's modes ``(3, K)`` (:func:`gl_modes`; ``K = 0``: the direct sum)
+        self.modes = gl_modes(self.order, self.memory) if scheme == "modes" else np.zeros((3, 0))
         #: the GL weights ``w_0 .. w_{L-1}`` of order ``a``
         self.weights = gl_weights(self.order, self.memory)
         #: the same, time-reversed (``w_{L-1}`` first: it meets the oldest sample), as the kernel reads them
         self.reversed_weights = np.ascontiguousarray(self.weights[::-1])
         #: ``h^(-a)``
         self.scale = self.dt ** (-self.order)
-        self._rings: tuple[np.ndarray, ...] | None = None  # ring (S, 1, L), pos, filled, previous (S, 1)
+        # ring (S, 1, 2 L), pos, filled, previous (S, 1), far and lagged mode states (S, 1, K)
+        self._rings: tuple[np.ndarray, ...] | None = None
         self._shape: tuple[int, ...] = ()
 
     def clear(self, mask: np.ndarray | None = None) -> None:
@@ -119,8 +226,9 @@ class ShortMemoryGL:
         elif self._rings is not None:
             flags = np.broadcast_to(np.asarray(mask, dtype=bool).reshape(-1, *([1] * (len(self._shape) - 1))),
                                     self._shape).reshape(-1)
-            ring, pos, filled, previous = self._rings
+            ring, pos, filled, previous, far, lagged = self._rings
             ring[flags], pos[flags], filled[flags], previous[flags] = 0.0, 0, 0, 0.0
+            far[flags], lagged[flags] = 0.0, 0.0
 
     def push(self, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Append the sample ``f`` ``(B, n)``; return ``D^a_L f`` and ``D^(a+1)_L f`` at it.
@@ -131,15 +239,18 @@ class ShortMemoryGL:
         f = np.asarray(f, dtype=np.float64)
         if self._rings is None:
             size = f.size
+            k = self.modes.shape[1]
             self._rings = (np.zeros((size, 1, 2 * self.memory)), np.zeros(size, np.int64),
-                           np.zeros(size, np.int64), np.zeros((size, 1)))
+                           np.zeros(size, np.int64), np.zeros((size, 1)), np.zeros((size, 1, k)),
+                           np.zeros((size, 1, k)))
             self._shape = f.shape
         elif self._shape != f.shape:
             raise ValueError(f"sample shape {f.shape} differs from the history's {self._shape}; "
                              "clear() (reset the controller) before changing the batch size")
         value, step = np.empty((f.size, 1)), np.empty((f.size, 1))
-        gl_step(*self._rings, self.reversed_weights, self.scale, self.dt,
-                np.ascontiguousarray(f.reshape(-1, 1)), value, step)
+        ring, pos, filled, previous, far, lagged = self._rings
+        gl_step(ring, pos, filled, previous, self.reversed_weights, self.modes, far, lagged, self.scale,
+                self.dt, np.ascontiguousarray(f.reshape(-1, 1)), value, step)
         return value.reshape(f.shape), step.reshape(f.shape)
 
 

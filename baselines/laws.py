@@ -4,7 +4,8 @@ The parts (``docs/model.md`` section 5) are inlined numba functions of one batch
 
 - the sliding surfaces ``S0`` and their equivalent terms ``a_eq = Sdot - eddot``
   (:func:`linear_row`, :func:`log_row`, :func:`log_norm_row`, :func:`fractional_row` with the
-  short-memory Grunwald-Letnikov sums of :func:`gl_row`);
+  short-memory Grunwald-Letnikov sums of :func:`gl_row`, direct or with a sum-of-exponentials far
+  field);
 - the time-delay recursion on ``S`` (:func:`time_delay_row`, TD-LnSMC);
 - the computed-torque law over the nominal model, ``tau = M(q) (qr_ddot - a_eq - k_reach S) + C qdot``
   (:func:`computed_torque_row`);
@@ -44,6 +45,9 @@ class LawSpec(NamedTuple):
     beta: float  #: [rad/s] the logarithmic term's weight (logarithmic surfaces)
     gl_weights: np.ndarray  #: GL weights of order ``-alpha``, time-reversed: ``w_{L-1} .. w_0`` ``(L,)``
     gl_scale: float  #: ``dt^alpha``: ``I^alpha = gl_scale * sum`` (fractional)
+    #: the far field of the GL sum as ``K`` exponential modes ``(3, K)`` (:func:`gl_row`): rates ``r_l``,
+    #: weights ``c_l r_l^N`` and ``c_l r_l^L`` (``N`` = :data:`GL_NEAR`); ``K = 0``: the direct sum
+    gl_modes: np.ndarray
     delay_form: int  #: :data:`NO_DELAY` or a time-delay form
     k4: float  #: [-] weight of the delayed surface value
     delay: int  #: ``d`` [samples] of the time-delay surface
@@ -72,6 +76,8 @@ class LawMemory(NamedTuple):
     gl_pos: np.ndarray  #: int ``(B,)``: the ring slot of the next error
     gl_filled: np.ndarray  #: int ``(B,)``: errors pushed since the element's reset, at most ``L``
     gl_previous: np.ndarray  #: the previous step's GL sum ``P_{k-1}`` ``(B, n)``
+    gl_far: np.ndarray  #: the far field's mode states ``Z_l(k - N)`` ``(B, n, K)`` (:func:`gl_row`)
+    gl_lagged: np.ndarray  #: the mode states ``Z_l(k - L)`` of the samples out of the window ``(B, n, K)``
     qdot_prev: np.ndarray  #: [rad/s] the previous measured rates ``(B, n)`` (estimate)
     command: np.ndarray  #: the previous normalized command sent ``(B, n)`` (estimate)
     valid: np.ndarray  #: bool ``(B,)``: a previous sample exists (estimate)
@@ -83,13 +89,15 @@ class LawMemory(NamedTuple):
 
 def law_spec(surface: int, *, k1: float, k_reach: float, dt: float, torque_limit: np.ndarray,
              coupling: np.ndarray, inertia: np.ndarray, k2: float = 0.0, beta: float = 0.0,
-             gl_weights: np.ndarray | None = None, gl_scale: float = 1.0, delay_form: int = NO_DELAY,
-             k4: float = 0.0, delay: int = 1, tde: bool = False, tde_alpha: float = 0.0,
-             tde_bound: float = 0.0) -> LawSpec:
+             gl_weights: np.ndarray | None = None, gl_scale: float = 1.0, gl_modes: np.ndarray | None = None,
+             delay_form: int = NO_DELAY, k4: float = 0.0, delay: int = 1, tde: bool = False,
+             tde_alpha: float = 0.0, tde_bound: float = 0.0) -> LawSpec:
     """Pack a controller's description for the kernels (the fields of :class:`LawSpec`, typed)."""
     return LawSpec(int(surface), float(k1), float(k2), float(beta),
                    np.ascontiguousarray(np.ones(1) if gl_weights is None else gl_weights, dtype=np.float64),
-                   float(gl_scale), int(delay_form), float(k4), int(delay), float(k_reach), bool(tde),
+                   float(gl_scale),
+                   np.ascontiguousarray(np.zeros((3, 0)) if gl_modes is None else gl_modes, dtype=np.float64),
+                   int(delay_form), float(k4), int(delay), float(k_reach), bool(tde),
                    float(tde_alpha), float(tde_bound), float(dt),
                    np.ascontiguousarray(torque_limit, dtype=np.float64),
                    np.ascontiguousarray(coupling, dtype=np.float64).reshape(1, *np.shape(coupling)[-2:]),
@@ -99,12 +107,15 @@ def law_spec(surface: int, *, k1: float, k_reach: float, dt: float, torque_limit
 def law_memory(spec: LawSpec, b: int) -> LawMemory:
     """A cleared memory of the law ``spec`` for ``b`` batch elements."""
     n = spec.torque_limit.shape[0]
-    length = 2 * spec.gl_weights.shape[0] if spec.surface == FRACTIONAL else 2
+    fractional = spec.surface == FRACTIONAL
+    length = 2 * spec.gl_weights.shape[0] if fractional else 2
+    modes = spec.gl_modes.shape[1] if fractional else 0
     depth = spec.delay if spec.delay_form != NO_DELAY else 1
     z = np.zeros
     return LawMemory(z((b, n)), z((b, n)), z((b, n)), z((b, n)), z((b, n)), z((b, n)), z((b, depth, n)),
-                     z(b, np.int64), z((b, n, length)), z(b, np.int64), z(b, np.int64), z((b, n)), z((b, n)),
-                     z((b, n)), z(b, np.bool_), z((b, n)), z((SCRATCH_ROWS, n)), z((n, n)), z(n))
+                     z(b, np.int64), z((b, n, length)), z(b, np.int64), z(b, np.int64), z((b, n)),
+                     z((b, n, modes)), z((b, n, modes)), z((b, n)), z((b, n)), z(b, np.bool_), z((b, n)),
+                     z((SCRATCH_ROWS, n)), z((n, n)), z(n))
 
 
 def has_memory(spec: LawSpec) -> bool:
@@ -162,44 +173,53 @@ def log_norm_row(e, edot, i, beta, k1, k2, s, a_eq):
 
 #: Partial sums of :func:`gl_row`'s weighted window (independent accumulators, a fixed order).
 GL_LANES: Final = 8
+#: ``N`` [samples]: with exponential modes, the last ``N`` samples of the GL sum are summed directly and
+#: the older ones through the modes (:func:`gl_row`); a multiple of :data:`GL_LANES`.
+GL_NEAR: Final = 64
 
 
 @inline
-def gl_row(gl, pos, filled, previous, rweights, scale, dt, f, i, value, step):
+def gl_row(gl, pos, filled, previous, rweights, modes, far, lagged, scale, dt, f, i, value, step):
     """Push ``f[i]`` into row ``i``'s GL rings; ``value = D^a_L f``, ``step = D^(a+1)_L f`` at it.
 
     With ``P_k = sum_{s < min(k+1, L)} w_s f_{k-s}`` (weights of order ``a``, ``scale = dt^(-a)``):
     ``D^a_L f_k = scale P_k`` and ``D^(a+1)_L f_k = (P_k - P_{k-1} + w_{L-1} f_{k-L}) scale / dt``
     (:class:`baselines.fractional.ShortMemoryGL`). Each ring ``gl[i, j]`` holds the last ``L`` samples
     twice (``2 L`` slots), so the window is one contiguous slice, met by the time-reversed weights
-    ``rweights``; the sum runs over :data:`GL_LANES` interleaved partial sums, added in a fixed order
-    (the same result on every machine; about as fast as a BLAS dot product).
+    ``rweights`` (:func:`_dot`).
+
+    Without modes (``modes.shape[1] == 0``) the whole window is summed so, ``O(L)`` a sample. With
+    ``K`` modes only the last :data:`GL_NEAR` samples are; the older part of the window is
+    ``sum_{s=N}^{L-1} w_s f_{k-s}`` with ``w_s ~= sum_l c_l r_l^s``
+    (:func:`baselines.fractional.gl_modes`), i.e. ``sum_l c_l r_l^N Z_l(k-N) - sum_l c_l r_l^L Z_l(k-L)``
+    where ``Z_l(m) = r_l Z_l(m-1) + f_m`` is a mode's state, advanced here by ``f_{k-N}`` (``far``) and,
+    once samples leave the window, by ``f_{k-L}`` (``lagged``): ``O(N + K)`` a sample. Before
+    ``N`` samples both forms are the same sum, bit for bit.
     """
     length = gl.shape[2] // 2
     p = pos[i]
-    count = min(filled[i] + 1, length)
+    before = filled[i]
+    count = min(before + 1, length)
     last = rweights[0]  # w_{L-1}
+    k = modes.shape[1]
+    near = count if k == 0 else min(count, GL_NEAR)
     for j in range(gl.shape[1]):
         dropped = gl[i, j, p]  # f_{k-L} (zero while the window is not full)
         gl[i, j, p] = f[i, j]
         gl[i, j, p + length] = f[i, j]
-        first = p + length + 1 - count  # the oldest sample of the window, met by w_{count-1}
-        offset = length - count
-        s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
-        body = count - count % GL_LANES
-        for t in range(0, body, GL_LANES):
-            w, x = offset + t, first + t
-            s0 += rweights[w] * gl[i, j, x]
-            s1 += rweights[w + 1] * gl[i, j, x + 1]
-            s2 += rweights[w + 2] * gl[i, j, x + 2]
-            s3 += rweights[w + 3] * gl[i, j, x + 3]
-            s4 += rweights[w + 4] * gl[i, j, x + 4]
-            s5 += rweights[w + 5] * gl[i, j, x + 5]
-            s6 += rweights[w + 6] * gl[i, j, x + 6]
-            s7 += rweights[w + 7] * gl[i, j, x + 7]
-        total = ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
-        for t in range(body, count):
-            total += rweights[offset + t] * gl[i, j, first + t]
+        # the oldest sample summed directly is met by w_{near-1}
+        total = _dot(rweights[length - near:], gl[i, j, p + length + 1 - near:], near)
+        if k > 0 and before >= GL_NEAR:
+            rate, z = modes[0], far[i, j]
+            newer = gl[i, j, p + length - GL_NEAR]  # f_{k-N}
+            for u in range(k):
+                z[u] = rate[u] * z[u] + newer
+            total += _dot(modes[1], z, k)
+            if before >= length:  # f_{k-L} leaves the window
+                y = lagged[i, j]
+                for u in range(k):
+                    y[u] = rate[u] * y[u] + dropped
+                total -= _dot(modes[2], y, k)
         step[i, j] = (total - previous[i, j] + last * dropped) * (scale / dt)
         previous[i, j] = total
         value[i, j] = scale * total
@@ -208,13 +228,37 @@ def gl_row(gl, pos, filled, previous, rweights, scale, dt, f, i, value, step):
 
 
 @inline
+def _dot(a, b, n):
+    """``sum_{t < n} a[t] b[t]``, in a fixed order on every machine.
+
+    :data:`GL_LANES` interleaved partial sums, added pairwise, then the remainder in turn (about as fast
+    as a BLAS dot product).
+    """
+    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
+    body = n - n % GL_LANES
+    for t in range(0, body, GL_LANES):
+        s0 += a[t] * b[t]
+        s1 += a[t + 1] * b[t + 1]
+        s2 += a[t + 2] * b[t + 2]
+        s3 += a[t + 3] * b[t + 3]
+        s4 += a[t + 4] * b[t + 4]
+        s5 += a[t + 5] * b[t + 5]
+        s6 += a[t + 6] * b[t + 6]
+        s7 += a[t + 7] * b[t + 7]
+    total = ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
+    for t in range(body, n):
+        total += a[t] * b[t]
+    return total
+
+
+@inline
 def fractional_row(spec, mem, i):
     """The fractional surface for row ``i`` of ``mem.e``, ``mem.edot``.
 
     ``S = edot + k2 I^alpha e + k1 e``, ``a_eq = k2 D^(1-alpha) e + k1 edot``.
     """
-    gl_row(mem.gl, mem.gl_pos, mem.gl_filled, mem.gl_previous, spec.gl_weights, spec.gl_scale, spec.dt,
-           mem.e, i, mem.integral, mem.derivative)
+    gl_row(mem.gl, mem.gl_pos, mem.gl_filled, mem.gl_previous, spec.gl_weights, spec.gl_modes, mem.gl_far,
+           mem.gl_lagged, spec.gl_scale, spec.dt, mem.e, i, mem.integral, mem.derivative)
     for j in range(mem.e.shape[1]):
         mem.s[i, j] = mem.edot[i, j] + spec.k2 * mem.integral[i, j] + spec.k1 * mem.e[i, j]
         mem.a_eq[i, j] = spec.k2 * mem.derivative[i, j] + spec.k1 * mem.edot[i, j]
@@ -325,6 +369,8 @@ def clear_row(mem, i):
     mem.gl_pos[i] = 0
     mem.gl_filled[i] = 0
     mem.gl_previous[i] = 0.0
+    mem.gl_far[i] = 0.0
+    mem.gl_lagged[i] = 0.0
     mem.valid[i] = False
     mem.estimate[i] = 0.0
 
@@ -408,7 +454,7 @@ def tde_update(coupling, inertia, q, qdot, qdot_prev, command_prev, tau_max, dt,
 
 
 @jit
-def gl_step(gl, pos, filled, previous, weights, scale, dt, f, value, step):
+def gl_step(gl, pos, filled, previous, weights, modes, far, lagged, scale, dt, f, value, step):
     """:func:`gl_row` for every row of ``f`` ``(B, n)``."""
     for i in range(f.shape[0]):
-        gl_row(gl, pos, filled, previous, weights, scale, dt, f, i, value, step)
+        gl_row(gl, pos, filled, previous, weights, modes, far, lagged, scale, dt, f, i, value, step)

@@ -204,15 +204,17 @@ class FractionalSurface(SlidingSurface):
     ``I^alpha = D^(-alpha)`` and ``D^(1-alpha)`` are short-memory Grunwald-Letnikov operators at the
     sample time ``dt`` over the last ``memory`` samples, both from one history of ``e`` whose lower
     terminal is the element's last reset (:class:`baselines.fractional.ShortMemoryGL` of order
-    ``-alpha``, which gives the order ``1 - alpha`` from the same sum).
+    ``-alpha``, which gives the order ``1 - alpha`` from the same sum), evaluated by ``scheme``
+    (:data:`baselines.fractional.GL_SCHEMES`).
     """
 
-    def __init__(self, k1: float, k2: float, alpha: float, dt: float, memory: int) -> None:
+    def __init__(self, k1: float, k2: float, alpha: float, dt: float, memory: int,
+                 scheme: str = "modes") -> None:
         self.k1, self.k2, self.alpha = k1, k2, alpha
-        self.operators = ShortMemoryGL(-alpha, dt, memory)
+        self.operators = ShortMemoryGL(-alpha, dt, memory, scheme)
 
     def spec_fields(self) -> dict[str, Any]:
         """``k1``, ``k2`` and the GL operator's weights of :func:`baselines.laws.fractional_row`."""
         op = self.operators
         return {"surface": FRACTIONAL, "k1": self.k1, "k2": self.k2, "gl_weights": op.reversed_weights,
-                "gl_scale": op.scale, "dt": op.dt}
+                "gl_scale": op.scale, "gl_modes": op.modes, "dt": op.dt}

@@ -20,6 +20,7 @@ import ffsm_gym  # noqa: F401 - registers FFSMTrack-v0
 from baselines import CONTROLLERS, make_controller
 from baselines.controllers import FOSMC, FOSMC_DEFAULT_MEMORY, LSMC, LnSMC, TDLnSMC
 from baselines.gains import PRESETS, FOSMCGains, LnSMCGains, LSMCGains, TDLnSMCGains
+from baselines.laws import GL_NEAR
 from baselines.surfaces import LogarithmicSurface, TimeDelaySurface
 
 N = 3
@@ -209,6 +210,20 @@ def test_reset_and_episode_start_clear_the_memory(env, name):
     both, _ = ctrl.predict(np.stack([OBS, OBS]), episode_start=np.array([False, True]))
     np.testing.assert_array_equal(both[0], with_memory)
     np.testing.assert_array_equal(both[1], first)
+
+
+def test_an_episode_start_past_the_near_samples_clears_the_fosmc_modes(env):
+    """After more than ``GL_NEAR`` samples the older errors live in the GL modes; a restart forgets them."""
+    rng = np.random.default_rng(9)
+    sequence = [make_obs(Q + 0.01 * rng.normal(size=3), QDOT, QR, QR_DOT, QR_DDOT, DT)
+                for _ in range(GL_NEAR + 20)]
+    fresh = make_controller("fosmc", env)
+    expected = [fresh.predict(obs)[0] for obs in sequence]
+    ctrl = make_controller("fosmc", env)
+    for obs in sequence:
+        ctrl.predict(obs)
+    got = [ctrl.predict(obs, episode_start=np.array([k == 0]))[0] for k, obs in enumerate(sequence)]
+    np.testing.assert_array_equal(got, expected)
 
 
 def test_memoryless_controllers_ignore_history(env):

@@ -11,7 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from baselines.fractional import ShortMemoryGL, gl_apply, gl_weights
+from baselines.fractional import GL_MODE_TOLERANCE, GL_SCHEMES, ShortMemoryGL, gl_apply, gl_modes, gl_weights
+from baselines.laws import GL_NEAR
 
 DT = 1e-3
 
@@ -69,12 +70,18 @@ def test_gl_derivative_of_order_one_is_backward_difference():
     np.testing.assert_allclose([p[1][0, 0] for p in pairs], expected, rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.parametrize("scheme", GL_SCHEMES)
 @pytest.mark.parametrize("memory", [1, 5, 64, 400, 1000])
 @pytest.mark.parametrize("order", [-0.4, -0.6, 0.3])
-def test_short_memory_operator_matches_offline_sums(memory, order):
+def test_short_memory_operator_matches_offline_sums(memory, order, scheme):
+    """Both schemes against ``np.convolve``.
+
+    With modes (orders in (-1, 0), memory above 256) the 400-sample window fills, so the samples
+    leaving it go through the lagged modes.
+    """
     rng = np.random.default_rng(2)
     f = rng.normal(size=(700, 2, 3))  # 700 samples of a (B=2, n=3) signal
-    op = ShortMemoryGL(order, DT, memory)
+    op = ShortMemoryGL(order, DT, memory, scheme)
     out = [op.push(x) for x in f]
     lower = np.array([o[0] for o in out])
     upper = np.array([o[1] for o in out])
@@ -92,16 +99,18 @@ def test_short_memory_equals_full_memory_until_the_window_fills():
     assert not np.allclose(short[100:], full[100:])
 
 
-def test_clear_with_mask_restarts_only_the_flagged_elements():
+@pytest.mark.parametrize(("memory", "samples", "cleared"), [(16, 40, 25), (300, 800, 500)])
+def test_clear_with_mask_restarts_only_the_flagged_elements(memory, samples, cleared):
+    """The second case clears modes that hold a full window's samples and its lagged ones."""
     rng = np.random.default_rng(3)
-    f = rng.normal(size=(40, 2, 3))
-    op = ShortMemoryGL(-0.4, DT, 16)
-    for x in f[:25]:
+    f = rng.normal(size=(samples, 2, 3))
+    op = ShortMemoryGL(-0.4, DT, memory)
+    for x in f[:cleared]:
         op.push(x)
     op.clear(np.array([False, True]))
-    out = np.array([op.push(x)[1] for x in f[25:]])
-    ref_kept = gl_apply(0.6, f[:, 0], DT, 16)[25:]
-    ref_restarted = gl_apply(0.6, f[25:, 1], DT, 16)
+    out = np.array([op.push(x)[1] for x in f[cleared:]])
+    ref_kept = gl_apply(0.6, f[:, 0], DT, memory)[cleared:]
+    ref_restarted = gl_apply(0.6, f[cleared:, 1], DT, memory)
     np.testing.assert_allclose(out[:, 0], ref_kept, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(out[:, 1], ref_restarted, rtol=1e-9, atol=1e-9)
 
@@ -125,3 +134,46 @@ def test_batch_shape_change_needs_full_clear():
 def test_memory_must_be_a_positive_integer(memory):
     with pytest.raises(ValueError, match="memory"):
         ShortMemoryGL(-0.4, DT, memory)
+
+
+@pytest.mark.parametrize("alpha", [0.001, 0.1, 0.4, 0.6, 0.9, 0.999])
+@pytest.mark.parametrize("memory", [257, 20_000])
+def test_gl_modes_reproduce_the_weights_beyond_the_near_samples(alpha, memory):
+    """The modes' ``sum_l c_l r_l^j`` on every ``j`` of the far field ``N .. L-1``.
+
+    The oracle is the recursion in extended precision (1000x finer than the tolerance). The lagged
+    weights ``c_l r_l^L`` are checked where they act: a window that fills, in the offline-sums test.
+    """
+    modes = gl_modes(-alpha, memory)
+    assert modes.shape[0] == 3 and modes.shape[1] > 0
+    j = np.arange(1, memory, dtype=np.longdouble)
+    exact = np.concatenate(([1.0], np.cumprod(1 - (1 - np.longdouble(alpha)) / j)))[GL_NEAR:]
+    rate, near, _ = modes
+    with np.errstate(divide="ignore"):
+        s = -np.log(rate)  # the padding's zero rates give s = inf and contribute nothing
+    c = near * np.exp(s * GL_NEAR, where=np.isfinite(s), out=np.zeros_like(s))
+    far = np.exp(-np.outer(np.arange(GL_NEAR, memory), s)) @ c
+    assert np.max(np.abs(far - exact) / exact) < GL_MODE_TOLERANCE
+
+
+def test_gl_modes_apply_to_fractional_integrals_over_long_windows_only():
+    assert gl_modes(-0.4, 256).shape == (3, 0)  # short enough to sum directly
+    assert gl_modes(0.4, 10_000).shape == (3, 0)  # a derivative: its weights change sign
+    assert gl_modes(-1.0, 10_000).shape == (3, 0)  # the plain running sum
+    assert gl_modes(-0.4, 10_000).shape[1] % 8 == 0
+
+
+def test_the_two_schemes_are_one_sum_until_the_near_samples_are_passed():
+    rng = np.random.default_rng(5)
+    f = rng.normal(size=(GL_NEAR + 8, 2, 3))
+    modes, direct = ShortMemoryGL(-0.4, DT, 1000, "modes"), ShortMemoryGL(-0.4, DT, 1000, "direct")
+    a = np.array([modes.push(x) for x in f])
+    b = np.array([direct.push(x) for x in f])
+    np.testing.assert_array_equal(a[:GL_NEAR], b[:GL_NEAR])
+    assert not np.array_equal(a[GL_NEAR + 1:], b[GL_NEAR + 1:])  # the far field's rounding differs
+
+
+@pytest.mark.parametrize("scheme", ["fast", None, 1])
+def test_an_unknown_scheme_is_refused_by_name(scheme):
+    with pytest.raises(ValueError, match="scheme must be one of"):
+        ShortMemoryGL(-0.4, DT, 1000, scheme)
