@@ -182,8 +182,8 @@ def scheduled_spec(spec, rs, i):
     g = rs.gain
     return LawSpec(spec.surface, spec.k1 * g[i, 0], spec.k2 * g[i, 1], spec.beta * g[i, 2], spec.gl_weights,
                    spec.gl_scale, spec.gl_modes, spec.delay_form, spec.k4, spec.delay, spec.k_reach * g[i, 3],
-                   spec.tde, min(spec.tde_alpha * g[i, 4], 1.0), spec.tde_bound * g[i, 5], spec.dt, spec.torque_limit,
-                   spec.coupling, spec.inertia)
+                   spec.tde, min(spec.tde_alpha * g[i, 4], 1.0), spec.tde_bound * g[i, 5], spec.dt,
+                   spec.torque_limit, spec.coupling, spec.inertia)
 
 
 @inline
