@@ -1,9 +1,11 @@
 """The adaptive agent's report: every training seed against the tuned peers and the oracles.
 
 ``evaluate.py report adaptive --runs DIR ...`` evaluates each run's validation-selected model
-(``adaptive-ppo`` and ``residual-ppo-mix`` seeds, :func:`ffsm_lab.residual.runs.find_runs`) and the
+(seeds of the adaptive agents on either base, :data:`ADAPTIVE_AGENTS`, and of ``residual-ppo-mix``,
+:func:`ffsm_lab.residual.runs.find_runs`) and the
 peers on the deployment conditions (:data:`ffsm_lab.deployment_report.CONDITIONS`, held-out episodes)
-and on the paper's two references, then checks the goals of ``docs/adaptive_agent.md`` seed by seed:
+and on the paper's two references, then checks the goals of ``docs/adaptive_agent.md`` seed by seed
+for each adaptive agent:
 
 1. on the mix, the summed IAE and the summed IATE below both tuned peers' with intervals that do not
    overlap (95 % bootstrap over episodes), and no failure under the torque rule in any condition;
@@ -14,7 +16,8 @@ and on the paper's two references, then checks the goals of ``docs/adaptive_agen
    mix passes the torque rule in every corner and scores below TD-LnSMC on the mix.
 
 Across seeds: the IQM of each seed's mean ratio, with stratified bootstrap intervals
-(:func:`ffsm_lab.stats.seed_aggregate`). The prose is ``templates/adaptive.md``.
+(:func:`ffsm_lab.stats.seed_aggregate`). The base that ships is the adaptive agent's with the lower
+IQM score on the mix. The prose is ``templates/adaptive.md``.
 """
 
 from __future__ import annotations
@@ -39,7 +42,8 @@ from ffsm_lab.residual.runs import Run, agent_policy, archive_runs, find_runs
 from ffsm_lab.stats import Interval, mean_ci, seed_aggregate
 
 COMMAND: Final = "python evaluate.py report adaptive"
-AGENT: Final = "adaptive-ppo"
+#: The adaptive agents, one per base law: the TDE peer and TD-LnSMC, each tuned on the mix.
+ADAPTIVE_AGENTS: Final = ("adaptive-ppo", "adaptive-ppo-tuned")
 MIX_AGENT: Final = "residual-ppo-mix"
 REFERENCE: Final = "tdlnsmc"
 TUNED: Final = ("tdlnsmc-tuned", "tdlnsmc-tde-tuned")
@@ -126,7 +130,7 @@ def _joint_below(rows: Sequence[MetricRow], case: str, label: str) -> tuple[bool
 
 
 class SeedGoals(NamedTuple):
-    """The goals of one ``adaptive-ppo`` seed, with their margins."""
+    """The goals of one adaptive agent's seed, with their margins."""
 
     label: str
     mix: bool  #: goal 1 (intervals apart from both tuned peers', and no torque-rule failure)
@@ -140,7 +144,7 @@ class SeedGoals(NamedTuple):
 
 
 def seed_goals(rows: Sequence[MetricRow], st: Mapping[str, Mapping[str, Standing]], label: str) -> SeedGoals:
-    """Goals 1-3 of ``adaptive-ppo``'s seed ``label`` (see the module docstring)."""
+    """Goals 1-3 of the adaptive agent's seed ``label`` (see the module docstring)."""
     mix = st["deployment"]
     mine = mix[label]
     margin = min(min(getattr(mix[p], m).low for p in TUNED) - getattr(mine, m).high for m in ("iae", "iate"))
@@ -208,28 +212,49 @@ def _mix_agent_lines(st: Mapping[str, Mapping[str, Standing]], labels: Sequence[
     return out
 
 
-def verdict_lines(goals: Sequence[SeedGoals], st: Mapping[str, Mapping[str, Standing]],
-                  mix_labels: Sequence[str]) -> list[str]:
-    """The verdict, generated from the goals."""
-    n = len(goals)
+def verdict_lines(goals: Mapping[str, Sequence[SeedGoals]], st: Mapping[str, Mapping[str, Standing]],
+                  agents: Mapping[str, Sequence[str]]) -> list[str]:
+    """The verdict, generated from the goals of each adaptive agent (``goals``) and the standings."""
     lines = []
-    if n:
-        met1 = sum(g.mix for g in goals)
-        margins = [g.mix_margin for g in goals]
-        lines.append(f"- **Goal 1 (the mix)**: met by {met1} of {n} seeds (needs "
+    for agent, mine in goals.items():
+        n = len(mine)
+        if not n:
+            continue
+        met1 = sum(g.mix for g in mine)
+        margins = [g.mix_margin for g in mine]
+        lines.append(f"- `{agent}`, **goal 1 (the mix)**: met by {met1} of {n} seeds (needs "
                      f"{int(np.ceil(SEED_SHARE * n))}); margins {min(margins):+.3f} to {max(margins):+.3f} "
                      f"(positive: the agent's interval lies below both tuned peers'); "
-                     f"{sum(bool(g.failures) for g in goals)} seeds fail the torque rule somewhere.")
-        lines.append(f"- **Goal 2 (the corners)**: within 2 % of `tdlnsmc-tuned` in every corner on "
-                     f"{sum(g.corners for g in goals)} of {n} seeds (worst ratios "
-                     f"{min(g.corner_worst for g in goals):.3f}-{max(g.corner_worst for g in goals):.3f}); "
-                     f"gap to the oracles closed {np.nanmin([g.gap for g in goals]):.2f}-"
-                     f"{np.nanmax([g.gap for g in goals]):.2f} (goal 0.5).")
-        lines.append(f"- **Goal 3 (the paper's references)**: every joint below TD-LnSMC on "
-                     f"{sum(g.paper for g in goals)} of {n} seeds (worst joint ratio "
-                     f"{min(g.paper_worst for g in goals):.3f}-{max(g.paper_worst for g in goals):.3f}).")
-    lines += _mix_agent_lines(st, mix_labels)
+                     f"{sum(bool(g.failures) for g in mine)} seeds fail the torque rule somewhere.")
+        lines.append(f"- `{agent}`, **goal 2 (the corners)**: within 2 % of `tdlnsmc-tuned` in every "
+                     f"corner on {sum(g.corners for g in mine)} of {n} seeds (worst ratios "
+                     f"{min(g.corner_worst for g in mine):.3f}-{max(g.corner_worst for g in mine):.3f}); "
+                     f"gap to the oracles closed {np.nanmin([g.gap for g in mine]):.2f}-"
+                     f"{np.nanmax([g.gap for g in mine]):.2f} (goal 0.5).")
+        lines.append(f"- `{agent}`, **goal 3 (the paper's references)**: every joint below TD-LnSMC on "
+                     f"{sum(g.paper for g in mine)} of {n} seeds (worst joint ratio "
+                     f"{min(g.paper_worst for g in mine):.3f}-{max(g.paper_worst for g in mine):.3f}).")
+    lines += _base_lines(st, {a: agents[a] for a in goals if agents.get(a)})
+    lines += _mix_agent_lines(st, agents.get(MIX_AGENT, ()))
     return lines
+
+
+def mix_iqm(st: Mapping[str, Mapping[str, Standing]], labels: Sequence[str]) -> Interval:
+    """The IQM over seeds (``labels``) of the mean score on the mix, with its stratified interval."""
+    x = np.array([[st["deployment"][lab].score.value] for lab in labels])
+    return seed_aggregate({"agent": x})["agent"]
+
+
+def _base_lines(st: Mapping[str, Mapping[str, Standing]], agents: Mapping[str, Sequence[str]]) -> list[str]:
+    """Which base ships: the adaptive agent with the lower IQM score on the mix (when both ran)."""
+    if len(agents) < 2:
+        return []
+    scores = {a: mix_iqm(st, labels) for a, labels in agents.items()}
+    best = min(scores, key=lambda a: scores[a].value)
+    others = ", ".join(f"`{a}` {_interval(x)}" for a, x in scores.items() if a != best)
+    apart = all(scores[best].high < x.low for a, x in scores.items() if a != best)
+    return [f"- **Which base**: `{best}` has the lower IQM score on the mix, {_interval(scores[best])} "
+            f"against {others} (intervals {'apart' if apart else 'overlapping'}), so its base ships."]
 
 
 def run_adaptive_report(run_paths: Sequence[str | Path], out_dir: str | Path, episodes: int = 50,
@@ -238,16 +263,16 @@ def run_adaptive_report(run_paths: Sequence[str | Path], out_dir: str | Path, ep
     """Evaluate the runs and the peers, write ``out_dir`` (README.md, metrics.csv, runs/, figures/).
 
     Raises:
-        ValueError: if no run of ``adaptive-ppo`` or ``residual-ppo-mix`` is found.
+        ValueError: if no run of an adaptive agent or of ``residual-ppo-mix`` is found.
     """
     runs = _agent_runs(run_paths)
     return write_report(out_dir, runs, evaluate(runs, episodes, backend), episodes, plots, command)
 
 
 def _agent_runs(run_paths: Sequence[str | Path]) -> list[Run]:
-    runs = [r for r in find_runs(run_paths) if r.agent in (AGENT, MIX_AGENT)]
+    runs = [r for r in find_runs(run_paths) if r.agent in (*ADAPTIVE_AGENTS, MIX_AGENT)]
     if not runs:
-        raise ValueError(f"no {AGENT} or {MIX_AGENT} run in {[str(p) for p in run_paths]}")
+        raise ValueError(f"no run of {[*ADAPTIVE_AGENTS, MIX_AGENT]} in {[str(p) for p in run_paths]}")
     return runs
 
 
@@ -269,8 +294,8 @@ def write_report(out_dir: str | Path, runs: Sequence[Run], rows: Sequence[Metric
                  plots: bool = True, command: str = COMMAND) -> Path:
     """Write ``out_dir`` (README.md, metrics.csv, runs/, figures/) from the evaluation rows."""
     st = standings(rows)
-    agents = {name: [r.label for r in runs if r.agent == name] for name in (AGENT, MIX_AGENT)}
-    goals = [seed_goals(rows, st, lab) for lab in agents[AGENT]]
+    agents = {name: [r.label for r in runs if r.agent == name] for name in (*ADAPTIVE_AGENTS, MIX_AGENT)}
+    goals = {a: [seed_goals(rows, st, lab) for lab in agents[a]] for a in ADAPTIVE_AGENTS if agents[a]}
     out = Path(out_dir)
     with atomic_directory(out, replace=True) as tmp:
         write_metrics_csv(tmp / "metrics.csv", rows)
@@ -281,8 +306,9 @@ def write_report(out_dir: str | Path, runs: Sequence[Run], rows: Sequence[Metric
         text = _TEXT["report"].substitute(
             command=command, seeds=", ".join(f"{k}: {len(v)}" for k, v in agents.items() if v),
             episodes=episodes, tv_ratio=f"{TV_RATIO:g}",
-            verdict="\n".join(verdict_lines(goals, st, agents[MIX_AGENT])),
-            iqm=_iqm_table(st, agents), goals=_goal_table(goals) if goals else "(no adaptive-ppo run)",
+            verdict="\n".join(verdict_lines(goals, st, agents)),
+            iqm=_iqm_table(st, agents),
+            goals="\n\n".join(f"`{a}`:\n\n{_goal_table(g)}" for a, g in goals.items()) or "(no adaptive run)",
             training="\n".join(training))
         (tmp / "README.md").write_text(text + "\n")
     return out
@@ -306,14 +332,15 @@ def _figure(st: Mapping[str, Mapping[str, Standing]], agents: Mapping[str, Seque
     fig, axes = plots.new_figure(1, 1, figsize=(9, 4.5))
     ax = axes[0, 0]
     for k, case in enumerate(CONDITIONS):
-        for j, (agent, labels) in enumerate(agents.items()):
+        shown = {a: labels for a, labels in agents.items() if labels}
+        for j, (agent, labels) in enumerate(shown.items()):
             y = [st[case][lab].score.value for lab in labels]
-            ax.scatter(np.full(len(y), k + 0.15 * (j - 0.5)), y, s=18, color=f"C{j}",
+            ax.scatter(np.full(len(y), k + 0.15 * (j - (len(shown) - 1) / 2)), y, s=18, color=f"C{j}",
                        label=f"{agent} (one dot a seed)" if k == 0 else None)
         for j, peer in enumerate((*TUNED, *oracles(case))):
             names = (*TUNED, "oracle: TD-LnSMC tuned on the corner", "oracle: TDE tuned on the corner")
             label = names[j] if (k == 0 and j < 2) or (k == 1 and j >= 2) else None
-            ax.hlines(st[case][peer].score.value, k - 0.35, k + 0.35, color=f"C{2 + j}",
+            ax.hlines(st[case][peer].score.value, k - 0.35, k + 0.35, color=f"C{len(shown) + j}",
                       linestyles="-" if j < 2 else ":", label=label)
     ax.axhline(1.0, color="0.5", lw=0.8, label="TD-LnSMC (table 2 gains)")
     ax.set_xticks(range(len(CONDITIONS)), [c.replace("deployment-", "") for c in CONDITIONS])
