@@ -82,7 +82,8 @@ LEARNED: Final[dict[str, LearnedPolicySpec]] = {s.name: s for s in (
                          env_id="FFSMAdaptive-v0")] if "FFSMAdaptive-v0" in ADAPTIVE_IDS else []),
     # The same recipe on the other base (docs/adaptive_agent.md, "Which base"): TD-LnSMC tuned on the mix.
     *([LearnedPolicySpec("adaptive-ppo-tuned", "adaptive PPO on tuned", "adaptive_ppo_tuned",
-                         "PPO gain schedule (with context) on TD-LnSMC tuned on the mix, trained on the score",
+                         "PPO gain schedule (with context) on TD-LnSMC tuned on the mix, trained on the "
+                         "score",
                          env_id="FFSMAdaptiveTuned-v0")] if "FFSMAdaptiveTuned-v0" in ADAPTIVE_IDS else []),
     *([LearnedPolicySpec("residual-ppo-tuned", "residual PPO on tuned", "residual_ppo_tuned",
                          "PPO residual on TD-LnSMC with the noise-free tuned gains (tdlnsmc-tuned at "
