@@ -75,12 +75,14 @@ def _evaluate(unit: _Unit) -> list[MetricRow]:
     return ev.rows
 
 
-def evaluate(runs: Sequence[Run], episodes: int, backend: Backend | None = None) -> list[MetricRow]:
-    """Every peer (and each corner's oracles) and every run's model on the conditions and the paper cases."""
+def evaluate(runs: Sequence[Run], episodes: int, backend: Backend | None = None,
+             peers: bool = True) -> list[MetricRow]:
+    """Every run's model on the conditions and the paper cases, and (``peers``) every peer and oracle."""
     units = []
     for case in (*CONDITIONS, *PAPER):
         n = episodes if case in CONDITIONS else get_case(case).episodes
-        units += [_Unit(case, n, p, p, None) for p in (REFERENCE, *TUNED, *oracles(case))]
+        if peers:
+            units += [_Unit(case, n, p, p, None) for p in (REFERENCE, *TUNED, *oracles(case))]
         units += [_Unit(case, n, agent_policy(r), r.label, r.model) for r in runs]
     done = dict(run_units(_evaluate, units, backend or Backend("local"), label="evaluations"))
     return [row for i in range(len(units)) for row in done[i]]
@@ -259,14 +261,31 @@ def _base_lines(st: Mapping[str, Mapping[str, Standing]], agents: Mapping[str, S
 
 def run_adaptive_report(run_paths: Sequence[str | Path], out_dir: str | Path, episodes: int = 50,
                         backend: Backend | None = None, plots: bool = True,
-                        command: str = COMMAND) -> Path:
+                        command: str = COMMAND, add: bool = False) -> Path:
     """Evaluate the runs and the peers, write ``out_dir`` (README.md, metrics.csv, runs/, figures/).
 
+    With ``add``, the report in ``out_dir`` is extended: the runs whose seeds its ``metrics.csv``
+    already holds, and the peers, keep their rows (the same held-out episodes), and only the other runs
+    are evaluated, so seeds trained in different sessions add up without evaluating the old ones again.
+
     Raises:
-        ValueError: if no run of an adaptive agent or of ``residual-ppo-mix`` is found.
+        ValueError: if no run of an adaptive agent or of ``residual-ppo-mix`` is found, or ``add``
+            meets a report of another episode count.
+        FileNotFoundError: if ``add`` finds no ``metrics.csv`` in ``out_dir``.
     """
     runs = _agent_runs(run_paths)
-    return write_report(out_dir, runs, evaluate(runs, episodes, backend), episodes, plots, command)
+    if not add:
+        return write_report(out_dir, runs, evaluate(runs, episodes, backend), episodes, plots, command)
+    from ffsm_lab.records import read_metrics_csv
+
+    kept = read_metrics_csv(Path(out_dir) / "metrics.csv")
+    had = max(r.episode for r in kept if r.case == CONDITIONS[0]) + 1
+    if had != episodes:
+        raise ValueError(f"the report in {out_dir} has {had} episodes per condition, not {episodes}; "
+                         f"pass --episodes {had} to add seeds to it")
+    labels = {r.policy for r in kept}
+    new = evaluate([r for r in runs if r.label not in labels], episodes, backend, peers=False)
+    return write_report(out_dir, runs, [*kept, *new], episodes, plots, command)
 
 
 def _agent_runs(run_paths: Sequence[str | Path]) -> list[Run]:

@@ -61,3 +61,38 @@ def test_each_goal_fails_when_its_condition_is_planted(kwargs, field, expected):
     rows = table(**kwargs)
     goals = seed_goals(rows, standings(rows), "adaptive-ppo s0")
     assert getattr(goals, field) == expected
+
+
+@pytest.mark.slow  # writes the 24-seed report twice (bootstrap intervals): about 30 s
+def test_adding_to_a_report_evaluates_only_the_seeds_it_does_not_hold(tmp_path, monkeypatch):
+    """``--add`` on the committed report: with one seed's rows taken out, only that run is evaluated
+    (no peer), and the report written from the kept and the new rows is the one it was."""
+    import shutil
+    from pathlib import Path
+
+    from ffsm_lab import adaptive_report
+    from ffsm_lab.records import read_metrics_csv, write_metrics_csv
+
+    committed = Path(__file__).resolve().parents[1] / "reports" / "adaptive"
+    if not (committed / "metrics.csv").is_file():
+        pytest.skip("no committed adaptive report")
+    out = tmp_path / "adaptive"
+    shutil.copytree(committed, out)
+    readme = adaptive_report.rerender(out, plots=False).joinpath("README.md").read_text()
+    rows = read_metrics_csv(out / "metrics.csv")
+    taken = "adaptive-ppo s3"
+    write_metrics_csv(out / "metrics.csv", [r for r in rows if r.policy != taken])
+    calls = []
+
+    def fake_evaluate(runs, episodes, backend=None, peers=True):
+        calls.append(([r.label for r in runs], peers))
+        return [r for r in rows if r.policy in {run.label for run in runs}]
+
+    monkeypatch.setattr(adaptive_report, "evaluate", fake_evaluate)
+    episodes = max(r.episode for r in rows if r.case == CONDITIONS[0]) + 1
+    command = readme.split("`", 2)[1]
+    adaptive_report.run_adaptive_report([out / "runs"], out, episodes, plots=False, command=command, add=True)
+    assert calls == [([taken], False)]
+    assert (out / "README.md").read_text() == readme
+    with pytest.raises(ValueError, match="pass --episodes"):
+        adaptive_report.run_adaptive_report([out / "runs"], out, episodes + 1, plots=False, add=True)

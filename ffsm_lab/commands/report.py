@@ -53,12 +53,14 @@ the other policies' rows.
 
 the adaptive agent and the residual agent on the mix, seed by seed (ffsm_lab.adaptive_report)::
 
-  evaluate.py report adaptive --runs runs/adaptive [runs/mix ...] [--out reports/adaptive]
+  evaluate.py report adaptive --runs runs/adaptive [runs/mix ...] [--out reports/adaptive] [--add]
 
-evaluates every adaptive-ppo and residual-ppo-mix run beside the tuned peers and the corners' oracles
-on the deployment conditions (--episodes each, default 50) and the paper's two references; checks
-the goals of docs/adaptive_agent.md seed by seed; IQM over seeds with stratified bootstrap intervals;
-archives the runs into the report.
+evaluates every run of the adaptive agents (adaptive-ppo, adaptive-ppo-tuned) and of residual-ppo-mix
+beside the tuned peers and the corners' oracles on the deployment conditions (--episodes each, default
+50) and the paper's two references; checks the goals of docs/adaptive_agent.md seed by seed; IQM over
+seeds with stratified bootstrap intervals; archives the runs into the report. --add extends the
+report in --out: only the runs it does not hold yet are evaluated, the others' and the peers' rows are
+kept (new seeds: --runs reports/adaptive/runs runs/new --add).
 
 The old form `evaluate.py --report residual --runs ...` still works.
 """
@@ -75,6 +77,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--update", nargs="+", default=None, metavar="NAME",
                    help="deployment: evaluate only these policies anew (or add them) and keep the others' "
                         "rows from the report's metrics.csv")
+    p.add_argument("--add", action="store_true",
+                   help="adaptive: extend the report in --out with the runs it does not hold yet (their "
+                        "seeds evaluated; the peers' and the held runs' rows kept)")
     p.add_argument("--policies", nargs="+", default=None, metavar="NAME",
                    help="deployment: the policies (default: every registered one; tdlnsmc is always in)")
     p.add_argument("--runs", nargs="+", type=Path, default=None, metavar="DIR",
@@ -136,7 +141,7 @@ def run(parser: argparse.ArgumentParser, args: argparse.Namespace, where: Locati
             out = run_adaptive_report(args.runs, args.out or where.reports / "adaptive",
                                       episodes=args.episodes or 50, backend=backend(parser, args),
                                       plots=not args.no_plots,
-                                      command=shlex.join([*shlex.split(where.evaluate), *argv]))
+                                      command=shlex.join([*shlex.split(where.evaluate), *argv]), add=args.add)
         except (FileNotFoundError, ValueError, ImportError) as exc:
             parser.error(str(exc))
         print(f"wrote {out} in {time.perf_counter() - start:.1f} s")
