@@ -65,8 +65,9 @@ def test_each_goal_fails_when_its_condition_is_planted(kwargs, field, expected):
 
 @pytest.mark.slow  # writes the 24-seed report twice (bootstrap intervals): about 30 s
 def test_adding_to_a_report_evaluates_only_the_seeds_it_does_not_hold(tmp_path, monkeypatch):
-    """``--add`` on the committed report: with one seed's rows taken out, only that run is evaluated
-    (no peer), and the report written from the kept and the new rows is the one it was.
+    """``--add`` on the committed report evaluates only the run whose rows were taken out.
+
+    No peer is evaluated again, and the report written from the kept and the new rows is the one it was.
     """
     import shutil
     from pathlib import Path
