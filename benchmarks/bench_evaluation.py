@@ -5,7 +5,8 @@ task step in one compiled call per block of steps); the same controller wrapped 
 shows is stepped from Python, one ``predict`` and one ``step`` per physics step, as before the compiled
 laws. Both run the same randomized held-out episodes (the ``randomized`` case: drawn plants and
 disturbances, 20 s each) in chunks of ``--batch-size``; their results are identical (tests/test_laws.py).
-Repeats are interleaved (compiled, stepped, compiled, ...) and the medians are printed, with the
+Repeats are interleaved (each controller compiled, then stepped, in turn, repeat after repeat) and the
+medians are printed, with the
 FOSMC / TD-LnSMC ratio of the compiled times. The compiled runs take ``--workers`` chunks side by side
 (threads; default the CPU count, as ``evaluate.py`` does); the stepped runs one at a time.
 
@@ -72,19 +73,21 @@ def main(argv: list[str] | None = None) -> int:
     print("warming up (compiles the kernels on a first run) ...", file=sys.stderr, flush=True)
     for name in args.controllers:
         run_episodes(lambda v, n=name: make_controller(n, v), {"duration": 0.01}, 1, 0, progress=False)
-    compiled: dict[str, float] = {}
+    fast: dict[str, list[float]] = {name: [] for name in args.controllers}
+    slow: dict[str, list[float]] = {name: [] for name in args.controllers}
+    for _ in range(args.repeats):  # interleaved: every controller once per repeat
+        for name in args.controllers:
+            fast[name].append(time_run(name, args.episodes, args.batch_size, stepped=False,
+                                       workers=args.workers))
+            if args.stepped_episodes:
+                slow[name].append(time_run(name, args.stepped_episodes, args.batch_size, stepped=True))
+            print(f"  {name}: compiled {fast[name][-1]:.2f} s"
+                  + (f", stepped {slow[name][-1]:.2f} s" if slow[name] else ""), file=sys.stderr, flush=True)
+    compiled = {name: statistics.median(times) for name, times in fast.items()}
     print(f"{'controller':<14} {'compiled s':>11} {'episodes/s':>11} {'stepped s/ep':>13} {'speed-up':>9}")
     for name in args.controllers:
-        fast, slow = [], []
-        for _ in range(args.repeats):
-            fast.append(time_run(name, args.episodes, args.batch_size, stepped=False, workers=args.workers))
-            if args.stepped_episodes:
-                slow.append(time_run(name, args.stepped_episodes, args.batch_size, stepped=True))
-            print(f"  {name}: compiled {fast[-1]:.2f} s" + (f", stepped {slow[-1]:.2f} s" if slow else ""),
-                  file=sys.stderr, flush=True)
-        compiled[name] = statistics.median(fast)
         per_fast = compiled[name] / args.episodes
-        per_slow = statistics.median(slow) / args.stepped_episodes if slow else float("nan")
+        per_slow = statistics.median(slow[name]) / args.stepped_episodes if slow[name] else float("nan")
         print(f"{name:<14} {compiled[name]:>11.2f} {1 / per_fast:>11.1f} {per_slow:>13.4f} "
               f"{per_slow / per_fast:>8.1f}x")
     if "fosmc" in compiled and "tdlnsmc" in compiled:
