@@ -16,8 +16,9 @@ for each adaptive agent:
    mix passes the torque rule in every corner and scores below TD-LnSMC on the mix.
 
 Across seeds: the IQM of each seed's mean ratio, with stratified bootstrap intervals
-(:func:`ffsm_lab.stats.seed_aggregate`). The base that ships is the adaptive agent's with the lower
-IQM score on the mix. The prose is ``templates/adaptive.md``.
+(:func:`ffsm_lab.stats.seed_aggregate`). The base that ships is the adaptive agent's with the fewer
+seeds failing the torque rule somewhere (goal 1 makes the rule a constraint), then with the lower IQM
+score on the mix. The prose is ``templates/adaptive.md``.
 """
 
 from __future__ import annotations
@@ -167,8 +168,8 @@ def seed_goals(rows: Sequence[MetricRow], st: Mapping[str, Mapping[str, Standing
 
 def _iqm_table(st: Mapping[str, Mapping[str, Standing]], agents: Mapping[str, Sequence[str]]) -> str:
     """IQM over seeds per agent and condition (score, IAE, IATE), the tuned peers beside."""
-    lines = ["| condition | policy | score | IAE / TD-LnSMC | IATE / TD-LnSMC | fails torque rule |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| condition | policy | score | IAE / TD-LnSMC | IATE / TD-LnSMC | TV / TD-LnSMC | "
+             "fails torque rule |", "|---|---|---|---|---|---|---|"]
     for case in CONDITIONS:
         for agent, labels in agents.items():
             if not labels:
@@ -177,13 +178,15 @@ def _iqm_table(st: Mapping[str, Mapping[str, Standing]], agents: Mapping[str, Se
             for metric in ("score", "iae", "iate"):
                 x = np.array([[getattr(st[case][lab], metric).value] for lab in labels])
                 cells.append(_interval(seed_aggregate({agent: x})[agent]))
+            tv = np.array([[st[case][lab].tv_ratio] for lab in labels])
+            cells.append(f"{seed_aggregate({agent: tv})[agent].value:.2f}x")
             failing = sum(st[case][lab].failed for lab in labels)
             lines.append(f"| {case} | {agent} ({len(labels)} seeds, IQM) | " + " | ".join(cells)
                          + f" | {failing} of {len(labels)} seeds |")
         for peer in TUNED:
             s = st[case][peer]
             lines.append(f"| {case} | {peer} | {_interval(s.score)} | {_interval(s.iae)} | "
-                         f"{_interval(s.iate)} | {'yes' if s.failed else 'no'} (TV {s.tv_ratio:.2f}x) |")
+                         f"{_interval(s.iate)} | {s.tv_ratio:.2f}x | {'yes' if s.failed else 'no'} |")
     return "\n".join(lines)
 
 
@@ -248,15 +251,20 @@ def mix_iqm(st: Mapping[str, Mapping[str, Standing]], labels: Sequence[str]) -> 
 
 
 def _base_lines(st: Mapping[str, Mapping[str, Standing]], agents: Mapping[str, Sequence[str]]) -> list[str]:
-    """Which base ships: the adaptive agent with the lower IQM score on the mix (when both ran)."""
+    """Which base ships (when both ran): fewer seeds failing the torque rule anywhere, then the score."""
     if len(agents) < 2:
         return []
     scores = {a: mix_iqm(st, labels) for a, labels in agents.items()}
-    best = min(scores, key=lambda a: scores[a].value)
-    others = ", ".join(f"`{a}` {_interval(x)}" for a, x in scores.items() if a != best)
-    apart = all(scores[best].high < x.low for a, x in scores.items() if a != best)
-    return [f"- **Which base**: `{best}` has the lower IQM score on the mix, {_interval(scores[best])} "
-            f"against {others} (intervals {'apart' if apart else 'overlapping'}), so its base ships."]
+    failing = {a: sum(any(st[c][lab].failed for c in CONDITIONS) for lab in labels)
+               for a, labels in agents.items()}
+    best = min(agents, key=lambda a: (failing[a], scores[a].value))
+    lines = [f"- **Which base**: `{a}` scores {_interval(scores[a])} on the mix (IQM) and "
+             f"{failing[a]} of {len(agents[a])} seeds fail the torque rule somewhere." for a in agents]
+    others = [a for a in agents if a != best]
+    why = ("fewer seeds fail the torque rule" if any(failing[a] > failing[best] for a in others)
+           else "the same seeds fail the rule and it scores lower")
+    lines.append(f"  `{best}` ships ({why}).")
+    return lines
 
 
 def run_adaptive_report(run_paths: Sequence[str | Path], out_dir: str | Path, episodes: int = 50,
