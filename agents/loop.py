@@ -604,11 +604,30 @@ class PeriodRunner:
         self.action = np.zeros(rs.residual.shape)  #: the agents' actions of the next call
         self.sums = period_sums(nb)  #: the sums of the last call
         self.agent_obs = np.zeros((nb, observation_size), np.float32)  #: its agent observations
+        self._entry: Any = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The runner without its machine-code entry (not picklable; found again at the next call)."""
+        return {**self.__dict__, "_entry": None}
 
     def __call__(self, loop: Any, noise: np.ndarray) -> np.ndarray:
-        """Run one period; return the physics rows whose episode ended."""
-        _period_block(self.spec, self.lm, self.shadow_lm, self.rs, self.rc, loop, noise, self.period,
-                      self.relative, self.action, self.sums, self.agent_obs, self.tmp, self.shadow_tmp,
-                      self.shadow_start)
+        """Run one period; return the physics rows whose episode ended.
+
+        The first call goes through numba's dispatcher, which types the arguments (about 160 arrays in
+        named tuples, some 16 us a call); later calls go straight to the machine code it chose. That
+        is safe because the arguments' types cannot change: every array but the two per-call ones is
+        this runner's own, and :meth:`~ffsm_gym.vector.FFSMTrackVectorEnv.run_live` builds ``loop`` and
+        ``noise`` the same way at every call (checked: the dtype, layout and rank of ``noise``).
+        """
+        args = (self.spec, self.lm, self.shadow_lm, self.rs, self.rc, loop, noise, self.period,
+                self.relative, self.action, self.sums, self.agent_obs, self.tmp, self.shadow_tmp,
+                self.shadow_start)
+        if self._entry is None or not (noise.dtype == np.float64 and noise.ndim == 4
+                                       and noise.flags.c_contiguous):
+            _period_block(*args)
+            types = tuple(_period_block.typeof_pyval(a) for a in args)
+            self._entry = _period_block.overloads[types].entry_point
+        else:
+            self._entry(*args)
         finished = self.sums.finished
         return np.concatenate([finished, finished]) if self.relative else finished.copy()

@@ -6,7 +6,8 @@ residual env is :class:`agents.vec_env.ResidualVecEnv` (randomized training epis
 SB3's ``make_vec_env("Pendulum-v1")`` (a ``DummyVecEnv``). The residual env and the PPO settings are
 built as ``train.py`` builds them (:func:`agents.training.make_train_env`), for each ``--env-id``
 (default: every registered residual id), all interleaved with Pendulum in one run. Goal: each residual
-env costs PPO at most 10 % of its Pendulum throughput (ratio >= 0.9; ``docs/performance.md``).
+env costs PPO at most 10 % of its Pendulum throughput (ratio of the medians >= 0.9;
+``docs/performance.md``). The median of each repeat's own ratio is printed beside it.
 
 Usage: ``python benchmarks/bench_ppo.py [--steps N] [--repeats R] [--env-id ID ...]``.
 """
@@ -73,8 +74,11 @@ def main() -> None:
     pendulum = statistics.median(rates["Pendulum-v1"])
     for env_id in args.env_id:
         ratio = statistics.median(rates[env_id]) / pendulum
+        # the same ratio repeat by repeat (each against the Pendulum run of its own round): robust to drift
+        paired = statistics.median(x / p for x, p in zip(rates[env_id], rates["Pendulum-v1"], strict=True))
         verdict = "holds" if ratio >= 0.9 else "FAILS"
-        print(f"ratio {env_id} / Pendulum: {ratio:.2f} (goal >= 0.90: {verdict})")
+        print(f"ratio {env_id} / Pendulum: {ratio:.2f} (goal >= 0.90: {verdict}); "
+              f"median of the repeats' own ratios {paired:.2f}")
 
 
 if __name__ == "__main__":

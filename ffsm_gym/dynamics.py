@@ -341,14 +341,16 @@ def _friction(friction, i, j, v):
 
 
 @inline
-def _accel(plant, i, t, w, m, out):
+def _accel(plant, i, t, w, m, out, same_time=False):
     """``w[out] = qddot``: ``M qddot = tau - C qdot - tau_friction(qdot) - d(t)`` at ``w[_Q], w[_V]``.
 
-    The torque is ``w[TAU]``; ``d(t)`` is left in ``w[_D]``.
+    The torque is ``w[TAU]``; ``d(t)`` is left in ``w[_D]``. ``same_time``: ``t`` is the last call's, so
+    ``w[_D]`` already holds ``d(t)`` (RK4's two midpoint stages; the same values, one evaluation).
     """
     _mass_and_bias(plant.coupling, plant.inertia, i, w, m)
     for j in range(w.shape[1]):
-        w[_D, j] = _disturbance(plant.disturbance, i, t, j)
+        if not same_time:
+            w[_D, j] = _disturbance(plant.disturbance, i, t, j)
         w[_RHS, j] = w[TAU, j] - w[_BIAS, j] - _friction(plant.friction, i, j, w[_V, j]) - w[_D, j]
     _solve_spd(m, w, out)
 
@@ -381,7 +383,7 @@ def step_one(plant, i, t, dt, method, w, m):
     for j in range(n):
         w[_Q, j] = w[Q0, j] + 0.5 * dt * w[_V2, j]
         w[_V, j] = w[_V3, j] = w[V0, j] + 0.5 * dt * w[_K2, j]
-    _accel(plant, i, t + 0.5 * dt, w, m, _K3)
+    _accel(plant, i, t + 0.5 * dt, w, m, _K3, True)
     for j in range(n):
         w[_Q, j] = w[Q0, j] + dt * w[_V3, j]
         w[_V, j] = w[V0, j] + dt * w[_K3, j]
