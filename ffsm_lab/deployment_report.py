@@ -259,9 +259,19 @@ def _figures(directory: Path, evaluations: Mapping[str, Sequence[PolicyRows]],
     return names
 
 
+#: Line styles and markers that, with the 10 colours of matplotlib's cycle, tell 30 policies apart.
+_LINES: Final = ("-", "--", ":")
+_MARKERS: Final = ("o", "s", "^")
+
+
+def _style(k: int) -> dict[str, str]:
+    """The colour and line style of the ``k``-th policy of a figure (distinct for 30 policies)."""
+    return {"color": f"C{k % 10}", "linestyle": _LINES[k // 10 % len(_LINES)]}
+
+
 def _profile_figure(evaluations: Mapping[str, Sequence[PolicyRows]], path: Path, plots: object) -> None:
     """The performance profile of each policy's per-episode score across the conditions."""
-    fig, axes = plots.new_figure(1, 1, figsize=(8.0, 5.0))  # type: ignore[attr-defined]
+    fig, axes = plots.new_figure(1, 1, figsize=(10.0, 5.0))  # type: ignore[attr-defined]
     ax = axes[0][0]
     first = next(iter(evaluations.values()))
     for k, ev in enumerate(first):
@@ -270,13 +280,13 @@ def _profile_figure(evaluations: Mapping[str, Sequence[PolicyRows]], path: Path,
         scores = np.stack([episode_scores(evs[k].rows, evs[0].rows)["score"] for evs in evaluations.values()],
                           axis=1)
         point, bounds = performance_profile(np.nan_to_num(scores, nan=np.inf), PROFILE_TAUS)
-        ax.plot(PROFILE_TAUS, point, label=ev.policy, color=f"C{k % 10}")
-        ax.fill_between(PROFILE_TAUS, bounds[:, 0], bounds[:, 1], alpha=0.15, color=f"C{k % 10}")
+        ax.plot(PROFILE_TAUS, point, label=ev.policy, **_style(k))
+        ax.fill_between(PROFILE_TAUS, bounds[:, 0], bounds[:, 1], alpha=0.15, color=_style(k)["color"])
     ax.axvline(1.0, color="black", linewidth=0.8, linestyle="--")
     ax.set_xlabel("score tau: (summed IAE + summed IATE ratio to TD-LnSMC) / 2 [-]")
     ax.set_ylabel("fraction of episodes with score < tau [-]")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_title(f"Performance profiles over the {len(evaluations)} deployment conditions "
                  "(95 % stratified bootstrap bands; dashed: TD-LnSMC)", fontsize=9)
     plots.save(fig, path)  # type: ignore[attr-defined]
@@ -284,14 +294,17 @@ def _profile_figure(evaluations: Mapping[str, Sequence[PolicyRows]], path: Path,
 
 def _scatter_figure(results: Mapping[str, Sequence[Verdict]], path: Path, plots: object) -> None:
     """Per condition: each policy's IAE ratio against its torque TV ratio, the rule's limit marked."""
+    from matplotlib.lines import Line2D
     from matplotlib.ticker import NullFormatter
 
     fig, axes = plots.new_figure(1, len(results), figsize=(3.2 * len(results), 3.8),  # type: ignore[attr-defined]
                                  sharex=False)
     for ax, (case, verdicts) in zip(axes[0], results.items(), strict=True):
         for k, v in enumerate(verdicts):
+            color = _style(k)["color"]
             ax.errorbar([v.tv], [v.iae.value], yerr=[[v.iae.value - v.iae.low], [v.iae.high - v.iae.value]],
-                        fmt="x" if v.failed else "o", color=f"C{k % 10}", label=v.policy, capsize=3)
+                        fmt=_MARKERS[k // 10 % len(_MARKERS)], color=color, label=v.policy, capsize=3,
+                        markerfacecolor="none" if v.failed else color)
         ax.axvline(TV_RATIO, color="red", linewidth=0.8, linestyle="--")
         ax.set_xscale("log")
         ax.xaxis.set_minor_formatter(NullFormatter())  # labelled decades only: minor labels collide
@@ -299,9 +312,13 @@ def _scatter_figure(results: Mapping[str, Sequence[Verdict]], path: Path, plots:
         ax.set_title(case, fontsize=9)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("summed IAE / TD-LnSMC's [-]")
-    handles, labels = axes[0][0].get_legend_handles_labels()
+    # filled markers in the legend whatever a policy's first condition was (hollow there means failed)
+    first = next(iter(results.values()))
+    handles = [Line2D([], [], marker=_MARKERS[k // 10 % len(_MARKERS)], color=_style(k)["color"],
+                      linestyle="none") for k in range(len(first))]
+    labels = [v.policy for v in first]
     fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 5), fontsize=7)
-    fig.suptitle(f"IAE against torque variation per condition (x: failed; red: the {TV_RATIO:g}x limit)",
+    fig.suptitle(f"IAE against torque variation per condition (hollow: failed; red: the {TV_RATIO:g}x limit)",
                  fontsize=10)
     plots.save(fig, path)  # type: ignore[attr-defined]
 
