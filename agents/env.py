@@ -37,10 +37,12 @@ RESIDUAL_IDS: Final = {"FFSMResidual-v0": "tdlnsmc", "FFSMResidualTDE-v0": "tdln
                        **({"FFSMResidualTuned-v0": TUNED_BASE}
                           if TUNED_BASE in CONTROLLERS and TUNED_IDEAL in TDLnSMCGains.presets() else {})}
 #: The adaptive agent's registered ids and the controller each schedules, once its preset is committed:
-#: the TDE peer tuned on the mix (``FFSMAdaptive-v0``, the shipped agent) and TD-LnSMC tuned on the mix
-#: (``FFSMAdaptiveTuned-v0``, the other base the design measured); the entry point of both is
-#: :func:`agents.adaptive.make_adaptive_env`.
-ADAPTIVE_IDS: Final = {**({"FFSMAdaptive-v0": TUNED_TDE} if TUNED_TDE in CONTROLLERS else {}),
+#: the TDE peer tuned on the mix (``FFSMAdaptive-v0``, the shipped agent; ``FFSMAdaptiveTV-v0``, its
+#: recipe with a ten times stronger torque-variation penalty) and TD-LnSMC tuned on the mix
+#: (``FFSMAdaptiveTuned-v0``, the other base the design measured); the entry point of all is
+#: :func:`agents.adaptive.make_adaptive_env`, their recipes are ``ppo.yml``'s sections.
+ADAPTIVE_IDS: Final = {**({"FFSMAdaptive-v0": TUNED_TDE, "FFSMAdaptiveTV-v0": TUNED_TDE}
+                          if TUNED_TDE in CONTROLLERS else {}),
                        **({"FFSMAdaptiveTuned-v0": TUNED_BASE} if TUNED_BASE in CONTROLLERS else {})}
 #: Every registered id of the agents' tasks and its base controller: what ``train.py`` trains.
 AGENT_IDS: Final = {**RESIDUAL_IDS, **ADAPTIVE_IDS}

@@ -80,7 +80,12 @@ LEARNED: Final[dict[str, LearnedPolicySpec]] = {s.name: s for s in (
                          "PPO gain schedule (with context) on the TDE peer tuned on the mix, trained on the "
                          "score",
                          env_id="FFSMAdaptive-v0")] if "FFSMAdaptive-v0" in ADAPTIVE_IDS else []),
-    # The same recipe on the other base (docs/adaptive_agent.md, "Which base"): TD-LnSMC tuned on the mix.
+    # The same recipe with a 10x torque-variation penalty (docs/adaptive_agent.md, "A stricter torque
+    # penalty"), and on the other base (docs/adaptive_agent.md, "Which base"): TD-LnSMC tuned on the mix.
+    *([LearnedPolicySpec("adaptive-ppo-tv", "adaptive PPO, strict TV", "adaptive_ppo_tv",
+                         "PPO gain schedule (with context) on the TDE peer tuned on the mix, trained on the "
+                         "score with a 10x torque-variation penalty",
+                         env_id="FFSMAdaptiveTV-v0")] if "FFSMAdaptiveTV-v0" in ADAPTIVE_IDS else []),
     *([LearnedPolicySpec("adaptive-ppo-tuned", "adaptive PPO on tuned", "adaptive_ppo_tuned",
                          "PPO gain schedule (with context) on TD-LnSMC tuned on the mix, trained on the "
                          "score",

@@ -29,6 +29,8 @@ from typing import Final, NamedTuple
 
 import numpy as np
 
+from agents.env import ADAPTIVE_IDS
+from agents.registry import LEARNED
 from baselines import CONTROLLERS
 from ffsm_gym.files import atomic_directory
 from ffsm_gym.metrics import MetricRow
@@ -43,8 +45,9 @@ from ffsm_lab.residual.runs import Run, agent_policy, archive_runs, find_runs
 from ffsm_lab.stats import Interval, mean_ci, seed_aggregate
 
 COMMAND: Final = "python evaluate.py report adaptive"
-#: The adaptive agents, one per base law: the TDE peer and TD-LnSMC, each tuned on the mix.
-ADAPTIVE_AGENTS: Final = ("adaptive-ppo", "adaptive-ppo-tuned")
+#: The adaptive agents (the learned policies of the adaptive ids, ``agents.env.ADAPTIVE_IDS``): on the
+#: TDE peer and on TD-LnSMC, each tuned on the mix, and the TDE one with a stricter torque penalty.
+ADAPTIVE_AGENTS: Final = tuple(name for name, spec in LEARNED.items() if spec.env_id in ADAPTIVE_IDS)
 MIX_AGENT: Final = "residual-ppo-mix"
 REFERENCE: Final = "tdlnsmc"
 TUNED: Final = ("tdlnsmc-tuned", "tdlnsmc-tde-tuned")

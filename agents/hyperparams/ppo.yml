@@ -68,6 +68,24 @@ FFSMAdaptive-v0:
     w_change: 0.0
     w_variation: 1.0
 
+FFSMAdaptiveTV-v0:
+  # FFSMAdaptive-v0's recipe with one lever moved (docs/adaptive_agent.md, "A stricter torque penalty"):
+  # each N m of torque variation beyond the base's costs ten times as much (w_variation 10, not 1).
+  <<: *residual
+  env_kwargs:
+    period: 10
+    residual_limit: 50.0
+    randomize: true
+    deployment: true
+    scenarios: [time-varying, constant, random-reference, random-reference]
+    schedule: [k1, k2, beta, k_reach, tde_alpha, tde_bound]
+    period_means: true
+    relative: false
+    score_reward: true
+    w_residual: 0.0
+    w_change: 0.0
+    w_variation: 10.0
+
 FFSMAdaptiveTuned-v0:
   # The adaptive agent's recipe on the other base the design measures: TD-LnSMC tuned on the deployment
   # mix (tdlnsmc-tuned, from the id), whose law has no time-delay estimate, so the schedule is its four

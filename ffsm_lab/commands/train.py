@@ -18,7 +18,7 @@ from typing import Final, NamedTuple
 
 import numpy as np
 
-from agents.env import AGENT_IDS
+from agents.env import ADAPTIVE_IDS, AGENT_IDS
 from agents.policy import ALGORITHMS
 from agents.training import TrainSettings, train
 from ffsm_lab.backends import BACKENDS, Backend
@@ -26,7 +26,7 @@ from ffsm_lab.cli import MAX_SEED, integer, seed_list
 from ffsm_lab.commands.common import announce_compilation
 
 #: The ids whose runs the adaptive report compares (trained on the deployment mix).
-DEPLOYMENT_TRAINED: Final = ("FFSMAdaptive-v0", "FFSMAdaptiveTuned-v0", "FFSMResidualMix-v0")
+DEPLOYMENT_TRAINED: Final = (*ADAPTIVE_IDS, "FFSMResidualMix-v0")
 #: Options a resume takes from its checkpoint's ``config.json``, so refuses (their parser default is
 #: ``None``, so an explicit value can be told from none; :class:`TrainSettings` fills in the defaults).
 RESUME_FIXED: Final = ("env_id", "algo", "seed", "n_envs", "hyperparams", "eval_freq", "validation_episodes")
