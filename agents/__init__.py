@@ -7,6 +7,7 @@ envs (:mod:`agents.vec_env`) and :mod:`agents.training` need the ``rl`` extra (t
 from gymnasium.envs.registration import register
 from gymnasium.envs.registration import registry as gym_registry
 
+from agents import _kernel_package  # noqa: F401  (first: the kernels' cache knows its sources)
 from agents.core import REWARD_TERMS, ResidualCore, base_controller
 from agents.env import (
     ADAPTIVE_IDS,

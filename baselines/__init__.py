@@ -5,6 +5,7 @@ controller of :data:`CONTROLLERS` is built the same way. Every controller has St
 ``predict(observation, state, episode_start, deterministic)``.
 """
 
+from baselines import _kernel_package  # noqa: F401  (first: the kernels' cache knows its sources)
 from baselines.controllers import (
     FOSMC,
     FOSMC_DEFAULT_MEMORY,

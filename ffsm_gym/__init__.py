@@ -5,6 +5,8 @@ Importing the package registers ``FFSMTrack-v0`` (20 s episodes at 1 ms, ``max_e
 
 from gymnasium.envs.registration import register, registry
 
+# First: the kernels' on-disk cache must know its sources before any kernel is compiled or loaded.
+from ffsm_gym import kernel_cache  # noqa: F401, I001
 from ffsm_gym.params import Body, ChainParams, Disturbance, UnknownDynamics
 
 __all__ = ["Body", "ChainParams", "Disturbance", "UnknownDynamics", "__version__"]

@@ -9,7 +9,7 @@ must move both.
 import numpy as np
 import pytest
 
-from baselines import CONTROLLERS
+from baselines import CONTROLLERS, FOSMC
 from baselines.registry import make_controller
 from ffsm_gym.deployment import DeploymentRandomization
 from ffsm_gym.randomization import Randomization, ReferenceRandomization
@@ -51,6 +51,14 @@ def test_the_compiled_loop_is_the_predict_loop(name):
     compiled = _episodes(lambda v: make_controller(name, v), MIX)
     stepped = _episodes(lambda v: PredictOnly(make_controller(name, v)), MIX)
     _assert_same(compiled, stepped)
+
+
+@pytest.mark.parametrize("scheme", ["modes", "direct"])
+def test_fosmc_loops_agree_once_the_gl_window_fills(scheme):
+    """A 300-sample window in 500-step episodes: the samples leaving it go through the lagged modes."""
+    make = lambda v: FOSMC.from_env(v, memory=300, gl_scheme=scheme)  # noqa: E731
+    kwargs = {"duration": 0.5, "randomization": Randomization()}
+    _assert_same(_episodes(make, kwargs), _episodes(lambda v: PredictOnly(make(v)), kwargs))
 
 
 def test_a_diverged_episode_ends_at_the_same_step_in_both_loops():

@@ -21,8 +21,9 @@ from ffsm_lab.evaluate import PROGRESS_ENV, ElapsedFormatter
 #: The logger whose INFO lines the commands show (``ffsm_lab.evaluate`` logs one line per policy and
 #: case started and finished).
 LOGGER: Final = "ffsm_lab"
-#: Packages with numba kernels cached on disk (``cache=True``) on their first use.
-KERNEL_PACKAGES: Final = ("ffsm_gym", "baselines")
+#: Packages with numba kernels cached on disk (``cache=True``) on their first use, in layer order (each
+#: package's kernels inline from the earlier ones: :mod:`ffsm_gym.kernel_cache`).
+KERNEL_PACKAGES: Final = ("ffsm_gym", "baselines", "agents")
 
 
 @dataclass(frozen=True)
@@ -108,26 +109,25 @@ def kernel_cache_is_cold() -> bool:
     """Whether numba will compile the kernels of :data:`KERNEL_PACKAGES` on first use (a minute or two).
 
     Cheap, from file names and times only: cold if a package's ``__pycache__`` (or ``NUMBA_CACHE_DIR``,
-    if set) holds no numba index (``*.nbi``), or one older than its module's source (numba then
-    recompiles it). A cache numba keeps elsewhere (its user-wide fallback for a read-only install) is
+    if set) holds no numba index (``*.nbi``), or one older than a source its kernels depend on (any
+    ``.py`` of the package or of the packages before it, :mod:`ffsm_gym.kernel_cache`; numba then
+    recompiles them). A cache numba keeps elsewhere (its user-wide fallback for a read-only install) is
     not seen: then the notice shows although the kernels load, a harmless false alarm.
     """
     extra = os.environ.get("NUMBA_CACHE_DIR")
+    newest = 0.0  # the newest source of this package and the ones before it
     for name in KERNEL_PACKAGES:
         spec = importlib.util.find_spec(name)
         if spec is None or not spec.submodule_search_locations:
             continue
         package = Path(next(iter(spec.submodule_search_locations)))
+        newest = max([newest, *(p.stat().st_mtime for p in package.rglob("*.py"))])
         places = [package / "__pycache__"]
         if extra:
             places += [p for p in Path(extra).glob(f"**/{name}") if p.is_dir()]
         indexes = [index for place in places if place.is_dir() for index in place.glob("*.nbi")]
-        if not indexes:
+        if not indexes or any(index.stat().st_mtime < newest for index in indexes):
             return True
-        for index in indexes:
-            source = package / f"{index.name.split('.')[0]}.py"
-            if source.is_file() and source.stat().st_mtime > index.stat().st_mtime:
-                return True
     return False
 
 
