@@ -198,22 +198,22 @@ def rerender(report_dir: str | Path, plots: bool = True, update: Sequence[str] =
 
     With no ``update`` no episode runs (new prose or figures, the same numbers). A policy in ``update``
     is evaluated anew in every condition on the report's episodes (its count read from the rows) and
-    replaces its rows, or is added after the others (e.g. a peer whose preset is new).
+    replaces its rows in place, or is added after the others (e.g. a peer whose preset is new).
     """
     rows = read_metrics_csv(Path(report_dir) / "metrics.csv")
     evaluations: dict[str, list[PolicyRows]] = {}
     for case in CONDITIONS:
         kept = [r for r in rows if r.case == case]
         names = list(dict.fromkeys(r.policy for r in kept))
-        evaluations[case] = [PolicyRows(name, [r for r in kept if r.policy == name]) for name in names
-                             if name not in update or name == REFERENCE]
-        reference = evaluations[case][0].rows
+        reference = [r for r in kept if r.policy == REFERENCE]
         episodes = len(per_episode(reference, "IAE", include_diverged=True))
         # the report's episode length: TD-LnSMC's episodes ran to it (the env's 1 ms step)
         env = {"duration": max(r.steps for r in reference) * FFSMTrackEnv().dt}
-        evaluations[case] += [PolicyRows(name, evaluate_policy(name, CASES[case], episodes, env_overrides=env,
-                                                               progress=progress, keep_trajectories=()).rows)
-                              for name in update if name != REFERENCE]
+        fresh = {name: evaluate_policy(name, CASES[case], episodes, env_overrides=env, progress=progress,
+                                       keep_trajectories=()).rows for name in update if name != REFERENCE}
+        evaluations[case] = [PolicyRows(name, fresh[name] if name in fresh else
+                                        [r for r in kept if r.policy == name]) for name in names]
+        evaluations[case] += [PolicyRows(name, rows_) for name, rows_ in fresh.items() if name not in names]
     return write_report(report_dir, evaluations, plots)
 
 
