@@ -48,6 +48,10 @@ COMMAND: Final = "python evaluate.py report adaptive"
 #: The adaptive agents (the learned policies of the adaptive ids, ``agents.env.ADAPTIVE_IDS``): on the
 #: TDE peer and on TD-LnSMC, each tuned on the mix, and the TDE one with a stricter torque penalty.
 ADAPTIVE_AGENTS: Final = tuple(name for name, spec in LEARNED.items() if spec.env_id in ADAPTIVE_IDS)
+#: The same recipe on each base: the agents that decide which base ships. The other adaptive agents
+#: move one lever of ``adaptive-ppo``'s recipe and are compared with it.
+BASE_AGENTS: Final = ("adaptive-ppo", "adaptive-ppo-tuned")
+LEVER_REFERENCE: Final = "adaptive-ppo"
 MIX_AGENT: Final = "residual-ppo-mix"
 REFERENCE: Final = "tdlnsmc"
 TUNED: Final = ("tdlnsmc-tuned", "tdlnsmc-tde-tuned")
@@ -242,7 +246,8 @@ def verdict_lines(goals: Mapping[str, Sequence[SeedGoals]], st: Mapping[str, Map
         lines.append(f"- `{agent}`, **goal 3 (the paper's references)**: every joint below TD-LnSMC on "
                      f"{sum(g.paper for g in mine)} of {n} seeds (worst joint ratio "
                      f"{min(g.paper_worst for g in mine):.3f}-{max(g.paper_worst for g in mine):.3f}).")
-    lines += _base_lines(st, {a: agents[a] for a in goals if agents.get(a)})
+    lines += _base_lines(st, {a: agents[a] for a in goals if agents.get(a) and a in BASE_AGENTS})
+    lines += _lever_lines(st, {a: agents[a] for a in goals if agents.get(a)})
     lines += _mix_agent_lines(st, agents.get(MIX_AGENT, ()))
     return lines
 
@@ -253,13 +258,29 @@ def mix_iqm(st: Mapping[str, Mapping[str, Standing]], labels: Sequence[str]) -> 
     return seed_aggregate({"agent": x})["agent"]
 
 
+def _lever_lines(st: Mapping[str, Mapping[str, Standing]], agents: Mapping[str, Sequence[str]]) -> list[str]:
+    """Each lever agent against the recipe it varies (``adaptive-ppo``): its mix score and failing seeds."""
+    if LEVER_REFERENCE not in agents:
+        return []
+    ref, ref_fail = mix_iqm(st, agents[LEVER_REFERENCE]), _failing(st, agents[LEVER_REFERENCE])
+    return [f"- **Lever** `{a}` (one setting of `{LEVER_REFERENCE}`'s recipe moved): mix score "
+            f"{_interval(mix_iqm(st, labels))} against {_interval(ref)}; {_failing(st, labels)} of "
+            f"{len(labels)} seeds fail the torque rule somewhere, against {ref_fail} of "
+            f"{len(agents[LEVER_REFERENCE])}." for a, labels in agents.items()
+            if a not in BASE_AGENTS]
+
+
+def _failing(st: Mapping[str, Mapping[str, Standing]], labels: Sequence[str]) -> int:
+    """How many of the seeds ``labels`` fail the torque rule in some condition."""
+    return sum(any(st[c][lab].failed for c in CONDITIONS) for lab in labels)
+
+
 def _base_lines(st: Mapping[str, Mapping[str, Standing]], agents: Mapping[str, Sequence[str]]) -> list[str]:
     """Which base ships (when both ran): fewer seeds failing the torque rule anywhere, then the score."""
     if len(agents) < 2:
         return []
     scores = {a: mix_iqm(st, labels) for a, labels in agents.items()}
-    failing = {a: sum(any(st[c][lab].failed for c in CONDITIONS) for lab in labels)
-               for a, labels in agents.items()}
+    failing = {a: _failing(st, labels) for a, labels in agents.items()}
     best = min(agents, key=lambda a: (failing[a], scores[a].value))
     lines = [f"- **Which base**: `{a}` scores {_interval(scores[a])} on the mix (IQM) and "
              f"{failing[a]} of {len(agents[a])} seeds fail the torque rule somewhere." for a in agents]
