@@ -622,12 +622,13 @@ class PeriodRunner:
         args = (self.spec, self.lm, self.shadow_lm, self.rs, self.rc, loop, noise, self.period,
                 self.relative, self.action, self.sums, self.agent_obs, self.tmp, self.shadow_tmp,
                 self.shadow_start)
-        if self._entry is None or not (noise.dtype == np.float64 and noise.ndim == 4
-                                       and noise.flags.c_contiguous):
-            _period_block(*args)
-            types = tuple(_period_block.typeof_pyval(a) for a in args)
-            self._entry = _period_block.overloads[types].entry_point
-        else:
+        usual = noise.dtype == np.float64 and noise.ndim == 4 and noise.flags.c_contiguous
+        if self._entry is not None and usual:
             self._entry(*args)
+        else:
+            _period_block(*args)
+            if usual:  # only the usual noise's machine code is kept for the direct calls
+                types = tuple(_period_block.typeof_pyval(a) for a in args)
+                self._entry = _period_block.overloads[types].entry_point
         finished = self.sums.finished
         return np.concatenate([finished, finished]) if self.relative else finished.copy()

@@ -16,9 +16,10 @@ for each adaptive agent:
    mix passes the torque rule in every corner and scores below TD-LnSMC on the mix.
 
 Across seeds: the IQM of each seed's mean ratio, with stratified bootstrap intervals
-(:func:`ffsm_lab.stats.seed_aggregate`). The base that ships is the adaptive agent's with the fewer
-seeds failing the torque rule somewhere (goal 1 makes the rule a constraint), then with the lower IQM
-score on the mix. The prose is ``templates/adaptive.md``.
+(:func:`ffsm_lab.stats.seed_aggregate`). Of the recipe on each base (:data:`BASE_AGENTS`), the base
+that ships is the one with the fewer seeds failing the torque rule somewhere (goal 1 makes the rule a
+constraint), then with the lower IQM score on the mix; every other adaptive agent moves one lever of
+``adaptive-ppo``'s recipe and is compared with it. The prose is ``templates/adaptive.md``.
 """
 
 from __future__ import annotations
@@ -311,13 +312,18 @@ def run_adaptive_report(run_paths: Sequence[str | Path], out_dir: str | Path, ep
     from ffsm_lab.records import read_metrics_csv
 
     kept = read_metrics_csv(Path(out_dir) / "metrics.csv")
-    had = max(r.episode for r in kept if r.case == CONDITIONS[0]) + 1
+    had = _episodes(kept)
     if had != episodes:
         raise ValueError(f"the report in {out_dir} has {had} episodes per condition, not {episodes}; "
                          f"pass --episodes {had} to add seeds to it")
     labels = {r.policy for r in kept}
     new = evaluate([r for r in runs if r.label not in labels], episodes, backend, peers=False)
     return write_report(out_dir, runs, [*kept, *new], episodes, plots, command)
+
+
+def _episodes(rows: Sequence[MetricRow]) -> int:
+    """The episodes per deployment condition of a report's rows."""
+    return max(r.episode for r in rows if r.case == CONDITIONS[0]) + 1
 
 
 def _agent_runs(run_paths: Sequence[str | Path]) -> list[Run]:
@@ -336,7 +342,7 @@ def rerender(report_dir: str | Path, plots: bool = True) -> Path:
 
     report_dir = Path(report_dir)
     rows = read_metrics_csv(report_dir / "metrics.csv")
-    episodes = max(r.episode for r in rows if r.case == CONDITIONS[0]) + 1
+    episodes = _episodes(rows)
     command = (report_dir / "README.md").read_text().split("`", 2)[1]
     return write_report(report_dir, _agent_runs([report_dir / "runs"]), rows, episodes, plots, command)
 

@@ -55,10 +55,11 @@ the adaptive agent and the residual agent on the mix, seed by seed (ffsm_lab.ada
 
   evaluate.py report adaptive --runs runs/adaptive [runs/mix ...] [--out reports/adaptive] [--add]
 
-evaluates every run of the adaptive agents (adaptive-ppo, adaptive-ppo-tuned) and of residual-ppo-mix
-beside the tuned peers and the corners' oracles on the deployment conditions (--episodes each, default
-50) and the paper's two references; checks the goals of docs/adaptive_agent.md seed by seed; IQM over
-seeds with stratified bootstrap intervals; archives the runs into the report. --add extends the
+evaluates every run of the adaptive agents (adaptive-ppo, its levers and adaptive-ppo-tuned, one per
+adaptive id) and of residual-ppo-mix beside the tuned peers and the corners' oracles on the deployment
+conditions (--episodes each, default 50) and the paper's two references; checks the goals of
+docs/adaptive_agent.md seed by seed; IQM over seeds with stratified bootstrap intervals; archives the
+runs into the report. --add extends the
 report in --out: only the runs it does not hold yet are evaluated, the others' and the peers' rows are
 kept (new seeds: --runs reports/adaptive/runs runs/new --add).
 
