@@ -63,6 +63,14 @@ class BatchOfOne(gym.Env):
         terminated = bool(info.get("diverged", False))
         return info["terminal_observation"], float(reward[0]), terminated, not terminated, info
 
+    def set_variation_weight(self, weight: float) -> None:
+        """Set the reward's torque-variation weight (``ResidualVecEnv.set_variation_weight``)."""
+        self.vec.set_variation_weight(weight)
+
+    def variation_weight(self) -> float:
+        """The reward's torque-variation weight now."""
+        return self.vec.variation_weight()
+
 
 def make_adaptive_env(base: str = TUNED_TDE, scenarios: Sequence[str] = ("time-varying",),
                       **kwargs: Any) -> gym.Env:

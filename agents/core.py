@@ -37,6 +37,7 @@ from agents.loop import (
 from baselines.controllers import SlidingModeController
 from baselines.laws import law_memory
 from baselines.registry import make_controller
+from ffsm_gym.checks import check_nonnegative
 from ffsm_gym.vector import FFSMTrackVectorEnv
 
 #: Reward term names in ``info`` and :attr:`PeriodResult.terms`.
@@ -221,6 +222,25 @@ class ResidualCore:
         physics.run_live(self._runner, self.config.period)
         result = self._result(physics.observations[:b].copy(), self._runner.sums)
         return result, self._runner.agent_obs.copy()
+
+    @property
+    def variation_weight(self) -> float:
+        """[-] The reward's torque-variation weight (``ResidualConfig.w_variation`` until it is set)."""
+        return self.constants.w_variation
+
+    def set_variation_weight(self, weight: float) -> None:
+        """Set the weight of the reward's torque-variation term from the next period on.
+
+        The weight a constraint's Lagrange multiplier adjusts during training
+        (:class:`agents.training.constraint.TorqueMultiplier`); the config keeps its initial value.
+
+        Raises:
+            ValueError: if ``weight`` is negative or not finite.
+        """
+        value = check_nonnegative("variation_weight", weight)
+        self.constants = self.constants._replace(w_variation=value)
+        if self._runner is not None:
+            self._runner.rc = self.constants
 
     def shadow_reset(self, mask: np.ndarray) -> None:
         """The shadows flagged in ``mask`` ``(B,)`` start an episode (:meth:`period_compiled`)."""

@@ -38,11 +38,12 @@ RESIDUAL_IDS: Final = {"FFSMResidual-v0": "tdlnsmc", "FFSMResidualTDE-v0": "tdln
                           if TUNED_BASE in CONTROLLERS and TUNED_IDEAL in TDLnSMCGains.presets() else {})}
 #: The adaptive agent's registered ids and the controller each schedules, once its preset is committed:
 #: the TDE peer tuned on the mix (``FFSMAdaptive-v0``, the shipped agent; ``FFSMAdaptiveTV-v0``, its
-#: recipe with a ten times stronger torque-variation penalty) and TD-LnSMC tuned on the mix
-#: (``FFSMAdaptiveTuned-v0``, the other base the design measured); the entry point of all is
+#: recipe with a ten times stronger torque-variation penalty; ``FFSMAdaptiveLagrange-v0``, with the
+#: penalty's weight a Lagrange multiplier) and TD-LnSMC tuned on the mix (``FFSMAdaptiveTuned-v0``,
+#: the other base the design measured); the entry point of all is
 #: :func:`agents.adaptive.make_adaptive_env`, their recipes are ``ppo.yml``'s sections.
-ADAPTIVE_IDS: Final = {**({"FFSMAdaptive-v0": TUNED_TDE, "FFSMAdaptiveTV-v0": TUNED_TDE}
-                          if TUNED_TDE in CONTROLLERS else {}),
+ADAPTIVE_IDS: Final = {**({"FFSMAdaptive-v0": TUNED_TDE, "FFSMAdaptiveTV-v0": TUNED_TDE,
+                           "FFSMAdaptiveLagrange-v0": TUNED_TDE} if TUNED_TDE in CONTROLLERS else {}),
                        **({"FFSMAdaptiveTuned-v0": TUNED_BASE} if TUNED_BASE in CONTROLLERS else {})}
 #: Every registered id of the agents' tasks and its base controller: what ``train.py`` trains.
 AGENT_IDS: Final = {**RESIDUAL_IDS, **ADAPTIVE_IDS}
@@ -175,6 +176,15 @@ class ScenarioChoice(gym.Env):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Step the current scenario's env."""
         return self.current.step(action)
+
+    def set_variation_weight(self, weight: float) -> None:
+        """Set the reward's torque-variation weight of every scenario's env (the adaptive envs' method)."""
+        for env in self.envs:
+            env.unwrapped.set_variation_weight(weight)
+
+    def variation_weight(self) -> float:
+        """The reward's torque-variation weight (the same in every scenario's env)."""
+        return self.envs[0].unwrapped.variation_weight()
 
 
 def noise_levels(noise_std: float | Sequence[float]) -> tuple[float, ...]:

@@ -86,6 +86,13 @@ LEARNED: Final[dict[str, LearnedPolicySpec]] = {s.name: s for s in (
                          "PPO gain schedule (with context) on the TDE peer tuned on the mix, trained on the "
                          "score with a 10x torque-variation penalty",
                          env_id="FFSMAdaptiveTV-v0")] if "FFSMAdaptiveTV-v0" in ADAPTIVE_IDS else []),
+    # The same recipe with the torque-variation weight a Lagrange multiplier (docs/adaptive_agent.md,
+    # "The torque limit as a constraint").
+    *([LearnedPolicySpec("adaptive-ppo-lagrange", "adaptive PPO, TV multiplier", "adaptive_ppo_lagrange",
+                         "PPO gain schedule (with context) on the TDE peer tuned on the mix, trained on the "
+                         "score with the torque-variation limit as a constraint (Lagrange multiplier)",
+                         env_id="FFSMAdaptiveLagrange-v0")] if "FFSMAdaptiveLagrange-v0" in ADAPTIVE_IDS
+      else []),
     *([LearnedPolicySpec("adaptive-ppo-tuned", "adaptive PPO on tuned", "adaptive_ppo_tuned",
                          "PPO gain schedule (with context) on TD-LnSMC tuned on the mix, trained on the "
                          "score",

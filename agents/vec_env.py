@@ -4,13 +4,16 @@
 the loop of :class:`agents.core.ResidualCore`: one SB3 step is one agent period for every plant, in
 one compiled call (:meth:`agents.core.ResidualCore.period_compiled`).
 A plant whose episode ends during a period is reset at the end of that period (SB3's same-step
-autoreset), with ``infos[i]["terminal_observation"]`` and ``infos[i]["TimeLimit.truncated"]``.
+autoreset), with ``infos[i]["terminal_observation"]`` and ``infos[i]["TimeLimit.truncated"]``; with
+the score reward also ``infos[i]["tv_ratio"]``, the episode's torque total variation over the base's
+on the same episode, and ``infos[i]["tv_excess"]``, its excess over ``tv_limit`` (``max(ratio - tv_limit,
+0)``: what :class:`agents.training.constraint.TorqueMultiplier` constrains).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Final
 
 import gymnasium as gym
 import numpy as np
@@ -65,6 +68,11 @@ def training_plants(num_envs: int, scenarios: Sequence[str], group_of: Sequence[
         return FFSMTrackVectorEnv(num_envs, scenarios=names, noise_std=levels[0], **env_kwargs)
     return FFSMTrackVectorEnv(num_envs, scenarios=names, noise_stds=[levels[g // n_scenarios] for g in of],
                               **env_kwargs)
+
+
+#: Methods of :class:`ResidualVecEnv` itself that ``env_method`` calls once for the whole batch: the
+#: reward weight a training constraint adjusts (:mod:`agents.training.constraint`).
+BATCH_METHODS: Final = ("set_variation_weight", "variation_weight")
 
 
 class ResidualVecEnv(VecEnv):
@@ -171,10 +179,15 @@ class ResidualVecEnv(VecEnv):
         if done.any():
             terminal = agent_obs
             agent_obs = agent_obs.copy()
+            mem = self.core.memory
             for i in np.flatnonzero(done):
                 infos[i]["terminal_observation"] = terminal[i]
                 infos[i]["TimeLimit.truncated"] = bool(r.truncated[i] and not r.terminated[i])
                 infos[i]["diverged"] = bool(r.terminated[i])
+                if self.base_physics is not None:  # the episode's torque variation over the base's
+                    ratio = float(mem.tv_total[i] * mem.score_weight[i, 2])
+                    infos[i]["tv_ratio"] = ratio
+                    infos[i]["tv_excess"] = max(ratio - self.config.tv_limit, 0.0)
             seeds: list[int | None] = [None] * self.num_envs
             for i in np.flatnonzero(done):
                 seeds[i] = int(self._episode_rng.integers(2**31))
@@ -202,9 +215,28 @@ class ResidualVecEnv(VecEnv):
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:
-        """Call a method of the template env once per index."""
+        """Call a method of the template env once per index; one of :data:`BATCH_METHODS` once for all.
+
+        A batch method acts on every plant (they share one configuration), so ``indices`` must select
+        them all.
+        """
+        chosen = self._get_indices(indices)
+        if method_name in BATCH_METHODS:
+            if sorted(chosen) != list(range(self.num_envs)):
+                raise ValueError(f"{method_name} sets every plant of the batch; indices must select all "
+                                 f"{self.num_envs}, got {list(chosen)}")
+            out = getattr(self, method_name)(*method_args, **method_kwargs)
+            return [out for _ in chosen]
         method = getattr(self.physics.template, method_name)
-        return [method(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
+        return [method(*method_args, **method_kwargs) for _ in chosen]
+
+    def set_variation_weight(self, weight: float) -> None:
+        """Set the reward's torque-variation weight from the next step on (``ResidualCore``'s)."""
+        self.core.set_variation_weight(weight)
+
+    def variation_weight(self) -> float:
+        """The reward's torque-variation weight now (``config.w_variation`` until it is set)."""
+        return self.core.variation_weight
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         """No per-env wrappers."""

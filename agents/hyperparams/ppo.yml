@@ -86,6 +86,29 @@ FFSMAdaptiveTV-v0:
     w_change: 0.0
     w_variation: 10.0
 
+FFSMAdaptiveLagrange-v0:
+  # FFSMAdaptive-v0's recipe with one lever moved (docs/adaptive_agent.md, "The torque limit as a
+  # constraint"): the training's torque-variation weight is a Lagrange multiplier, from FFSMAdaptive-v0's
+  # 1 at the start, raised by dual ascent while the training episodes exceed the base's variation by more
+  # than 2 % on average (agents.training.constraint); the validation that selects the model prices the
+  # deterministic policy's excess at w_variation 10 (FFSMAdaptiveTV-v0's weight).
+  <<: *residual
+  callback:
+    - agents.training.constraint.TorqueMultiplier: {initial: 1.0, rate: 1.0, target: 0.02, maximum: 20.0}
+  env_kwargs:
+    period: 10
+    residual_limit: 50.0
+    randomize: true
+    deployment: true
+    scenarios: [time-varying, constant, random-reference, random-reference]
+    schedule: [k1, k2, beta, k_reach, tde_alpha, tde_bound]
+    period_means: true
+    relative: false
+    score_reward: true
+    w_residual: 0.0
+    w_change: 0.0
+    w_variation: 10.0
+
 FFSMAdaptiveTuned-v0:
   # The adaptive agent's recipe on the other base the design measures: TD-LnSMC tuned on the deployment
   # mix (tdlnsmc-tuned, from the id), whose law has no time-delay estimate, so the schedule is its four

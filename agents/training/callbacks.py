@@ -16,7 +16,7 @@ from typing import Any, Final
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from agents.files import save_agent
-from agents.training.config import TrainSettings
+from agents.training.config import TrainSettings, make_callbacks
 from agents.training.resume import RESUME_FILE, continue_learning_curve, resume_state
 from agents.training.validation import OverlappedValidation, make_eval_env
 
@@ -84,7 +84,10 @@ class Checkpoints(BaseCallback):
 
 def training_callbacks(run_dir: Path, config: dict[str, Any], train_env: Any,
                        settings: TrainSettings) -> list[BaseCallback]:
-    """The validation (best model in ``run_dir/best``, curve in ``run_dir/eval``) and the checkpoints.
+    """The validation, the checkpoints, and the callbacks of the hyperparameter file.
+
+    The validation keeps the best model in ``run_dir/best`` and the curve in ``run_dir/eval``; the
+    file's callbacks are ``config["callbacks"]`` (e.g. a constraint's multiplier).
 
     On resume the validation continues the run's learning curve from the checkpoint's step
     (:func:`~agents.training.resume.continue_learning_curve`).
@@ -101,4 +104,4 @@ def training_callbacks(run_dir: Path, config: dict[str, Any], train_env: Any,
                             config["n_envs"])
     drain = getattr(evaluation, "drain", lambda: None)  # EvalCallback has nothing pending
     checkpoints = Checkpoints(settings.checkpoint_freq, run_dir / "checkpoints", train_env, config, drain)
-    return [evaluation, checkpoints]
+    return [evaluation, checkpoints, *make_callbacks(config.get("callbacks", []))]

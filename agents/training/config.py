@@ -31,7 +31,7 @@ ENV_ID: Final = "FFSMResidual-v0"
 HYPERPARAMS_DIR: Final = Path(str(importlib.resources.files("agents") / "hyperparams"))
 DEFAULT_HYPERPARAMS: Final = HYPERPARAMS_DIR / "ppo.yml"
 #: Keys of the file that are not keyword arguments of the algorithm.
-META_KEYS: Final = ("n_envs", "n_timesteps", "policy", "policy_kwargs", "normalize", "env_kwargs")
+META_KEYS: Final = ("n_envs", "n_timesteps", "policy", "policy_kwargs", "normalize", "env_kwargs", "callback")
 #: Validation episodes of the best-model selection by default (one per sub-env of the evaluation env).
 VALIDATION_EPISODES: Final = 4
 #: Keys that take an SB3 schedule, which the file may give as rl-zoo3's ``lin_<value>``.
@@ -116,12 +116,63 @@ def load_hyperparams(path: Path, env_id: str = ENV_ID, algo: str = "ppo") -> dic
     for key in ("policy_kwargs", "normalize"):
         if isinstance(params.get(key), str):
             params[key] = _parse_dict(path, key, params[key])
+    if "callback" in params:
+        params["callback"] = callback_specs(path, params["callback"])
     for key in SCHEDULE_KEYS:
         value = params.get(key)
         if isinstance(value, str) and _linear_start(value) is None:
             raise ValueError(f"{path}: {key} must be a number or rl-zoo3's lin_<positive number>, "
                              f"got {value!r}")
     return params
+
+
+def callback_specs(path: Path | str, value: Any) -> list[list[Any]]:
+    """rl-zoo3's ``callback`` entry as ``[[class path, keywords], ...]`` (JSON-serializable, checked).
+
+    The entry is a class path, ``{class path: keywords}``, or a list of those (rl-zoo3's syntax).
+
+    Raises:
+        ValueError: naming the file and the entry if it is malformed, the class cannot be imported or
+            is not an SB3 callback, or its keywords are refused.
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    specs = []
+    for item in value if isinstance(value, list) else [value]:
+        if isinstance(item, str):
+            name, kwargs = item, {}
+        elif isinstance(item, dict) and len(item) == 1 and isinstance(next(iter(item.values())), dict | None):
+            name, kwargs = next(iter(item.items()))
+            kwargs = dict(kwargs or {})
+        else:
+            raise ValueError(f"{path}: callback entries must be a class path or {{class path: keywords}}, "
+                             f"got {item!r}")
+        cls = _import_callback(path, name)
+        if not (isinstance(cls, type) and issubclass(cls, BaseCallback)):
+            raise ValueError(f"{path}: callback {name!r} is not a stable_baselines3 BaseCallback")
+        try:
+            cls(**kwargs)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{path}: callback {name}: {exc}") from None
+        specs.append([name, kwargs])
+    return specs
+
+
+def make_callbacks(specs: list[list[Any]]) -> list[Any]:
+    """The callbacks of :func:`callback_specs`' records (a run's ``config["callbacks"]``)."""
+    return [_import_callback("config.json", name)(**kwargs) for name, kwargs in specs]
+
+
+def _import_callback(path: Path | str, name: Any) -> Any:
+    """The object named by the dotted path ``name`` (``module.Class``)."""
+    import importlib
+
+    module, _, attr = str(name).rpartition(".")
+    try:
+        return getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError, ValueError):
+        raise ValueError(f"{path}: callback {name!r} cannot be imported (a dotted path module.Class)") \
+            from None
 
 
 def _linear_start(text: str) -> float | None:
@@ -166,6 +217,7 @@ def run_config(settings: TrainSettings, params: dict[str, Any], hyperparams: Pat
         "noise_std": physics["noise_std"],
         "deployment": dataclasses.asdict(physics["deployment"]) if "deployment" in physics else None,
         "hyper": {k: v for k, v in params.items() if k not in META_KEYS},
+        "callbacks": params.get("callback", []),
         "policy": params.get("policy", "MlpPolicy"),
         "policy_kwargs": params.get("policy_kwargs", {}),
         "normalize": params.get("normalize", {"norm_obs": True, "norm_reward": True}),
