@@ -39,11 +39,13 @@ RESIDUAL_IDS: Final = {"FFSMResidual-v0": "tdlnsmc", "FFSMResidualTDE-v0": "tdln
 #: The adaptive agent's registered ids and the controller each schedules, once its preset is committed:
 #: the TDE peer tuned on the mix (``FFSMAdaptive-v0``, the shipped agent; ``FFSMAdaptiveTV-v0``, its
 #: recipe with a ten times stronger torque-variation penalty; ``FFSMAdaptiveLagrange-v0``, with the
-#: penalty's weight a Lagrange multiplier) and TD-LnSMC tuned on the mix (``FFSMAdaptiveTuned-v0``,
+#: penalty's weight a Lagrange multiplier; ``FFSMAdaptiveSchedule-v0``, without the torque residual) and
+#: TD-LnSMC tuned on the mix (``FFSMAdaptiveTuned-v0``,
 #: the other base the design measured); the entry point of all is
 #: :func:`agents.adaptive.make_adaptive_env`, their recipes are ``ppo.yml``'s sections.
 ADAPTIVE_IDS: Final = {**({"FFSMAdaptive-v0": TUNED_TDE, "FFSMAdaptiveTV-v0": TUNED_TDE,
-                           "FFSMAdaptiveLagrange-v0": TUNED_TDE} if TUNED_TDE in CONTROLLERS else {}),
+                           "FFSMAdaptiveLagrange-v0": TUNED_TDE, "FFSMAdaptiveSchedule-v0": TUNED_TDE}
+                          if TUNED_TDE in CONTROLLERS else {}),
                        **({"FFSMAdaptiveTuned-v0": TUNED_BASE} if TUNED_BASE in CONTROLLERS else {})}
 #: Every registered id of the agents' tasks and its base controller: what ``train.py`` trains.
 AGENT_IDS: Final = {**RESIDUAL_IDS, **ADAPTIVE_IDS}

@@ -93,6 +93,13 @@ LEARNED: Final[dict[str, LearnedPolicySpec]] = {s.name: s for s in (
                          "score with the torque-variation limit as a constraint (Lagrange multiplier)",
                          env_id="FFSMAdaptiveLagrange-v0")] if "FFSMAdaptiveLagrange-v0" in ADAPTIVE_IDS
       else []),
+    # The same recipe without the torque residual: the schedule alone (docs/adaptive_agent.md, "The
+    # schedule alone").
+    *([LearnedPolicySpec("adaptive-ppo-schedule", "adaptive PPO, schedule only", "adaptive_ppo_schedule",
+                         "PPO gain schedule (with context) on the TDE peer tuned on the mix, trained on the "
+                         "score, without the torque residual",
+                         env_id="FFSMAdaptiveSchedule-v0")] if "FFSMAdaptiveSchedule-v0" in ADAPTIVE_IDS
+      else []),
     *([LearnedPolicySpec("adaptive-ppo-tuned", "adaptive PPO on tuned", "adaptive_ppo_tuned",
                          "PPO gain schedule (with context) on TD-LnSMC tuned on the mix, trained on the "
                          "score",

@@ -834,6 +834,9 @@ def test_bad_hyperparameter_file_names_the_key_and_the_file(tmp_path):
      "  policy_kwargs: \"dict(net_arch=[16], n_critics=2, n_quantiles=5)\"\n"),
     # the adaptive agent's id: a batch of one of its training env (agents.adaptive)
     ("ppo", "FFSMAdaptive-v0", "  n_steps: 64\n  batch_size: 64\n  n_epochs: 1\n"),
+    # a callback in the file (rl-zoo3's syntax): the torque constraint's multiplier, logged per update
+    ("ppo", "FFSMAdaptiveLagrange-v0", "  n_steps: 64\n  batch_size: 64\n  n_epochs: 1\n  callback:\n"
+     "    - agents.training.constraint.TorqueMultiplier: {initial: 1.0, rate: 1.0}\n"),
 ])
 def test_rl_zoo3_trains_the_registered_residual_envs(tmp_path, algo, env_id, extra):
     """rl-zoo3 as a client: its own training script, our registered id, a file in our layout."""
@@ -847,15 +850,23 @@ def test_rl_zoo3_trains_the_registered_residual_envs(tmp_path, algo, env_id, ext
                   "  normalize: \"{'norm_obs': True, 'norm_reward': True}\"\n"
                   "  env_kwargs:\n    period: 10\n    randomize: true\n"
                   + ("    deployment: true\n    schedule: [k1, k_reach, tde_alpha]\n    relative: false\n"
-                     "    score_reward: true\n    duration: 0.5\n" if env_id == "FFSMAdaptive-v0" else ""))
+                     "    score_reward: true\n    duration: 0.5\n" if "Adaptive" in env_id else ""))
     done = subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env_id,
                            "--gym-packages", "agents", "-conf", str(hp), "--eval-freq", "-1",
-                           "--log-folder", str(tmp_path / "logs"), "--seed", "0"],
+                           "--log-folder", str(tmp_path / "logs"), "--seed", "0",
+                           "-tb", str(tmp_path / "tb")],
                           capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
     [model] = (tmp_path / "logs" / algo).glob(f"{env_id}_*/{env_id}.zip")
     with zipfile.ZipFile(model) as z:
         assert "policy.pth" in z.namelist()
+    if "callback" in extra:  # the multiplier took its step on the episodes of the rollout (0.5 s each)
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+        [events] = (tmp_path / "tb").rglob("events.out.tfevents.*")
+        log = EventAccumulator(str(events))
+        log.Reload()
+        assert "constraint/multiplier" in log.Tags()["scalars"]
 
 
 @pytest.mark.slow

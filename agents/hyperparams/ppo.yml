@@ -86,6 +86,26 @@ FFSMAdaptiveTV-v0:
     w_change: 0.0
     w_variation: 10.0
 
+FFSMAdaptiveSchedule-v0:
+  # FFSMAdaptive-v0's recipe with one lever moved (docs/adaptive_agent.md, "The schedule alone"): no
+  # torque residual, the action is the six multipliers only (the exploration of the residual alone
+  # raises the torque variation 37 % above the base's on average).
+  <<: *residual
+  env_kwargs:
+    period: 10
+    residual_limit: 50.0
+    randomize: true
+    deployment: true
+    scenarios: [time-varying, constant, random-reference, random-reference]
+    schedule: [k1, k2, beta, k_reach, tde_alpha, tde_bound]
+    period_means: true
+    relative: false
+    score_reward: true
+    w_residual: 0.0
+    w_change: 0.0
+    w_variation: 1.0
+    torque_residual: false
+
 FFSMAdaptiveLagrange-v0:
   # FFSMAdaptive-v0's recipe with one lever moved (docs/adaptive_agent.md, "The torque limit as a
   # constraint"): the training's torque-variation weight is a Lagrange multiplier, from FFSMAdaptive-v0's
