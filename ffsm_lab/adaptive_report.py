@@ -33,6 +33,7 @@ import numpy as np
 from agents.env import ADAPTIVE_IDS
 from agents.registry import LEARNED
 from baselines import CONTROLLERS
+from ffsm_gym.deployment import DEPLOYMENT_CORNERS
 from ffsm_gym.files import atomic_directory
 from ffsm_gym.metrics import MetricRow
 from ffsm_lab.backends import Backend, run_units
@@ -43,9 +44,12 @@ from ffsm_lab.prose import blocks
 from ffsm_lab.records import write_metrics_csv
 from ffsm_lab.registry import get_case
 from ffsm_lab.residual.runs import Run, agent_policy, archive_runs, find_runs
+from ffsm_lab.schedule_probe import CornerProbe, probe_corners, probe_table, read_probes, write_probes
 from ffsm_lab.stats import Interval, mean_ci, seed_aggregate
 
 COMMAND: Final = "python evaluate.py report adaptive"
+#: The shipped models' corner probes (:mod:`ffsm_lab.schedule_probe`) in the report directory.
+PROBES_FILE: Final = "schedules.csv"
 #: The adaptive agents (the learned policies of the adaptive ids, ``agents.env.ADAPTIVE_IDS``): on the
 #: TDE peer and on TD-LnSMC, each tuned on the mix, and the TDE one with a stricter torque penalty.
 ADAPTIVE_AGENTS: Final = tuple(name for name, spec in LEARNED.items() if spec.env_id in ADAPTIVE_IDS)
@@ -308,7 +312,8 @@ def run_adaptive_report(run_paths: Sequence[str | Path], out_dir: str | Path, ep
     """
     runs = _agent_runs(run_paths)
     if not add:
-        return write_report(out_dir, runs, evaluate(runs, episodes, backend), episodes, plots, command)
+        rows = evaluate(runs, episodes, backend)
+        return write_report(out_dir, runs, rows, episodes, plots, command, shipped_probes())
     from ffsm_lab.records import read_metrics_csv
 
     kept = read_metrics_csv(Path(out_dir) / "metrics.csv")
@@ -318,7 +323,24 @@ def run_adaptive_report(run_paths: Sequence[str | Path], out_dir: str | Path, ep
                          f"pass --episodes {had} to add seeds to it")
     labels = {r.policy for r in kept}
     new = evaluate([r for r in runs if r.label not in labels], episodes, backend, peers=False)
-    return write_report(out_dir, runs, [*kept, *new], episodes, plots, command)
+    return write_report(out_dir, runs, [*kept, *new], episodes, plots, command, shipped_probes())
+
+
+def shipped_probes() -> list[CornerProbe]:
+    """:func:`~ffsm_lab.schedule_probe.probe_corners` of every adaptive agent's shipped model."""
+    import sys
+    import time
+
+    probes = []
+    for name in ADAPTIVE_AGENTS:
+        if not (LEARNED[name].default_model() / "model.zip").is_file():
+            continue
+        start = time.perf_counter()
+        print(f"probing {name}'s shipped model in the {len(DEPLOYMENT_CORNERS)} corners ...", file=sys.stderr,
+              flush=True)
+        probes += probe_corners(name)
+        print(f"  done in {time.perf_counter() - start:.1f} s", file=sys.stderr, flush=True)
+    return probes
 
 
 def _episodes(rows: Sequence[MetricRow]) -> int:
@@ -344,18 +366,25 @@ def rerender(report_dir: str | Path, plots: bool = True) -> Path:
     rows = read_metrics_csv(report_dir / "metrics.csv")
     episodes = _episodes(rows)
     command = (report_dir / "README.md").read_text().split("`", 2)[1]
-    return write_report(report_dir, _agent_runs([report_dir / "runs"]), rows, episodes, plots, command)
+    probes = read_probes(report_dir / PROBES_FILE) if (report_dir / PROBES_FILE).is_file() else []
+    runs = _agent_runs([report_dir / "runs"])
+    return write_report(report_dir, runs, rows, episodes, plots, command, probes)
 
 
 def write_report(out_dir: str | Path, runs: Sequence[Run], rows: Sequence[MetricRow], episodes: int,
-                 plots: bool = True, command: str = COMMAND) -> Path:
-    """Write ``out_dir`` (README.md, metrics.csv, runs/, figures/) from the evaluation rows."""
+                 plots: bool = True, command: str = COMMAND, probes: Sequence[CornerProbe] = ()) -> Path:
+    """Write ``out_dir`` (README.md, metrics.csv, runs/, figures/) from the evaluation rows.
+
+    ``probes``: the shipped models' corner probes (:data:`PROBES_FILE`; none: the section says so).
+    """
     st = standings(rows)
     agents = {name: [r.label for r in runs if r.agent == name] for name in (*ADAPTIVE_AGENTS, MIX_AGENT)}
     goals = {a: [seed_goals(rows, st, lab) for lab in agents[a]] for a in ADAPTIVE_AGENTS if agents[a]}
     out = Path(out_dir)
     with atomic_directory(out, replace=True) as tmp:
         write_metrics_csv(tmp / "metrics.csv", rows)
+        if probes:
+            write_probes(tmp / PROBES_FILE, probes)
         archive_runs([r.path for r in runs], tmp / "runs")  # from the archive itself: copied again
         if plots:
             _figure(st, agents, tmp / "figures" / "scores.png")
@@ -366,6 +395,7 @@ def write_report(out_dir: str | Path, runs: Sequence[Run], rows: Sequence[Metric
             verdict="\n".join(verdict_lines(goals, st, agents)),
             iqm=_iqm_table(st, agents),
             goals="\n\n".join(f"`{a}`:\n\n{_goal_table(g)}" for a, g in goals.items()) or "(no adaptive run)",
+            probes=probe_table(probes) if probes else "(not probed: no shipped adaptive model)",
             training="\n".join(training))
         (tmp / "README.md").write_text(text + "\n")
     return out

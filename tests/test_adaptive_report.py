@@ -74,6 +74,7 @@ def test_adding_to_a_report_evaluates_only_the_seeds_it_does_not_hold(tmp_path, 
 
     from ffsm_lab import adaptive_report
     from ffsm_lab.records import read_metrics_csv, write_metrics_csv
+    from ffsm_lab.schedule_probe import read_probes
 
     committed = Path(__file__).resolve().parents[1] / "reports" / "adaptive"
     if not (committed / "metrics.csv").is_file():
@@ -91,6 +92,9 @@ def test_adding_to_a_report_evaluates_only_the_seeds_it_does_not_hold(tmp_path, 
         return [r for r in rows if r.policy in {run.label for run in runs}]
 
     monkeypatch.setattr(adaptive_report, "evaluate", fake_evaluate)
+    probes = out / adaptive_report.PROBES_FILE  # the shipped models' probes, as committed
+    monkeypatch.setattr(adaptive_report, "shipped_probes",
+                        lambda: read_probes(probes) if probes.is_file() else [])
     episodes = max(r.episode for r in rows if r.case == CONDITIONS[0]) + 1
     command = readme.split("`", 2)[1]
     adaptive_report.run_adaptive_report([out / "runs"], out, episodes, plots=False, command=command, add=True)
